@@ -1,0 +1,139 @@
+"""The controller interface every law of the benchmark meets.
+
+A controller is constructed with its gains and the *nominal* plant parameters
+it was designed on. It holds no run state of its own that time advances: its
+integrator states ``z`` (shape ``(n_states, B)``) are created by :meth:`reset`
+and advanced by the harness, the only place where time advances, at the
+control rate from the ``z_dot`` that :meth:`compute` returns (forward Euler on
+the control grid). :meth:`compute` is pure: the same ``(t, x, ref, z)`` give
+the same output.
+
+Shapes: ``x`` is the measured state ``(6, B)``; ``ref`` the reference sample
+``(8, B)``: ``(x_d, y_d, x_d', y_d', x_d'', y_d'', x_d''', y_d''')`` in m, m/s,
+m/s^2, m/s^3.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, is_dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from plants.remus import PAPER, RemusParams
+
+__all__ = ["ControlOutput", "Controller", "check_controller"]
+
+
+@dataclass
+class ControlOutput:
+    """What :meth:`Controller.compute` returns for a batch of ``B`` runs."""
+
+    tau: np.ndarray  #: (2, B): tau_u (N), tau_r (N m)
+    z_dot: np.ndarray  #: (n_states, B): derivative of the controller's integrators
+    signals: dict[str, np.ndarray] = field(default_factory=dict)  #: name -> (B,), the law's internals
+    singular: np.ndarray | None = None  #: (B,) bool: the law is undefined here (e.g. b ~ 0)
+
+
+class Controller:
+    """Base class of the benchmark's control laws (subclass and register)."""
+
+    name: ClassVar[str] = "controller"
+    description: ClassVar[str] = ""
+    equations: ClassVar[str] = ""
+    state_names: ClassVar[tuple[str, ...]] = ()
+    signal_names: ClassVar[tuple[str, ...]] = ()
+    signal_units: ClassVar[dict[str, str]] = {}
+    Gains: ClassVar[type | None] = None
+
+    def __init__(self, model: RemusParams = PAPER, gains: Any = None, **overrides: float):
+        self.model = model
+        if self.Gains is not None:
+            base = gains if gains is not None else self.Gains()
+            self.gains = self.Gains(**{**asdict(base), **overrides}) if overrides else base
+        else:
+            self.gains = gains
+
+    # --- the protocol -------------------------------------------------------
+    def design(self, references: np.ndarray) -> None:
+        """Called once before a batch runs with the reference coefficients ``(10, B)``.
+
+        Laws designed about a reference (the LQR) compute their gains here; the
+        default does nothing.
+        """
+
+    def reset(self, batch: int) -> np.ndarray:
+        """Initial integrator states, shape ``(n_states, batch)``."""
+        return np.zeros((len(self.state_names), batch))
+
+    #: Optional elementwise law ``kernel(x, y, psi, u, v, r, *z, *ref, *args)`` returning
+    #: ``(tau_u, tau_r, *z_dot, *signals, singular)`` (orders of ``state_names`` and
+    #: ``signal_names``). Pure, on floats or arrays; with it the default
+    #: :meth:`compute` needs nothing else, and a compiled engine can run the law.
+    kernel: ClassVar[Any] = None
+
+    def kernel_args(self) -> np.ndarray:
+        """Arguments after the reference: shape ``(n_args,)`` or ``(n_args, B)`` (per element)."""
+        return np.zeros(0)
+
+    def singular_message(self, t: float, signals: dict[str, np.ndarray], i: int) -> str:
+        """Status message of element ``i`` when the kernel reports it singular at ``t``."""
+        return f"{self.name}: control law singular at t = {t:.3f} s"
+
+    def compute(self, t: float, x: np.ndarray, ref: np.ndarray, z: np.ndarray) -> ControlOutput:
+        """Sample the law; the default evaluates :attr:`kernel` on the batch."""
+        if self.kernel is None:
+            raise NotImplementedError(f"{type(self).__name__} defines neither kernel nor compute()")
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = type(self).kernel(*x, *z, *ref, *self.kernel_args())
+        nz, ns = len(self.state_names), len(self.signal_names)
+        B = x.shape[1]
+        singular = np.broadcast_to(np.asarray(out[-1], dtype=bool), (B,))
+        signals = dict(zip(self.signal_names, out[2 + nz: 2 + nz + ns]))
+        return ControlOutput(
+            tau=np.stack(np.broadcast_arrays(out[0], out[1])) if B else np.zeros((2, 0)),
+            z_dot=np.stack(np.broadcast_arrays(*out[2: 2 + nz])) if nz else np.zeros((0, B)),
+            signals=signals,
+            singular=singular,
+        )
+
+    # --- description --------------------------------------------------------
+    def config(self) -> dict[str, Any]:
+        """Everything that defines this law, logged with every run."""
+        gains = asdict(self.gains) if is_dataclass(self.gains) else (self.gains or {})
+        return {
+            "name": self.name,
+            "class": f"{type(self).__module__}.{type(self).__qualname__}",
+            "equations": self.equations,
+            "gains": gains,
+            "model": self.model.as_dict(),
+        }
+
+
+def check_controller(controller: Controller, batch: int = 3) -> None:
+    """Conformance check for plugin authors: raises ``AssertionError`` on a defect.
+
+    reset is idempotent, outputs are finite and of the right shapes, and compute
+    is deterministic (the same inputs give the same outputs).
+    """
+    rng = np.random.default_rng(0)
+    z0, z1 = controller.reset(batch), controller.reset(batch)
+    if z0.shape != (len(controller.state_names), batch) or not np.array_equal(z0, z1):
+        raise AssertionError("reset() must return the same (n_states, B) array each time")
+    x = np.zeros((6, batch))
+    x[3] = 1.0 + rng.random(batch)
+    ref = np.zeros((8, batch))
+    ref[2] = 1.0
+    ref[0] = rng.random(batch)
+    controller.design(np.tile(np.array([[0.0, 1.0, 0, 0, 0, 0, 0, 0, 0, 0]]).T, (1, batch)))
+    a = controller.compute(0.5, x.copy(), ref.copy(), z0.copy())
+    b = controller.compute(0.5, x.copy(), ref.copy(), z0.copy())
+    if a.tau.shape != (2, batch) or a.z_dot.shape != z0.shape:
+        raise AssertionError(f"compute(): tau {a.tau.shape}, z_dot {a.z_dot.shape}; expected (2, {batch}), {z0.shape}")
+    if not np.all(np.isfinite(a.tau)):
+        raise AssertionError("compute(): non-finite control for a regular state")
+    if not np.array_equal(a.tau, b.tau):
+        raise AssertionError("compute() is not deterministic")
+    for name in controller.signal_names:
+        if name not in a.signals or np.shape(a.signals[name]) != (batch,):
+            raise AssertionError(f"compute(): signal '{name}' missing or not of shape ({batch},)")

@@ -1,0 +1,230 @@
+"""REMUS AUV in the horizontal plane: eqs (1), (2) and (36) of the paper.
+
+References
+----------
+Paper: "Trajectory Tracking Sliding Mode Control of Underactuated AUVs",
+section 2 (model), Table 1 (parameters), section 6 eq (36) (disturbances).
+T. Prestero, "Verification of a six-degree of freedom simulation model for the
+REMUS autonomous underwater vehicle", MSc thesis, MIT/WHOI, 2001.
+
+States ``x = (x, y, psi, u, v, r)``: position (m, earth frame), heading (rad),
+surge and sway velocity (m/s, body frame), yaw rate (rad/s).
+Inputs ``u = (tau_u, tau_r)``: surge force (N), yaw moment (N m).
+Disturbances ``d = (d_1, d_2)``: added to the surge acceleration (m/s^2) and to
+the yaw acceleration (rad/s^2), eq (36).
+
+The paper writes ``M_6``, ``a_26`` and ``a_16`` in eq (36); they are ``M_3``,
+``a_23`` and ``a_13`` (``../shared/docs/EQUATIONS.md`` section 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "PAPER",
+    "PARAMETER_SETS",
+    "REMUS_3DOF",
+    "Plant",
+    "RemusParams",
+    "STATE_NAMES",
+    "INPUT_NAMES",
+    "remus_rhs",
+    "rhs",
+]
+
+STATE_NAMES = ("x", "y", "psi", "u", "v", "r")
+STATE_UNITS = ("m", "m", "rad", "m/s", "m/s", "rad/s")
+INPUT_NAMES = ("tau_u", "tau_r")
+INPUT_UNITS = ("N", "N m")
+
+
+def _p(unit: str, source: str, sign: str = "any") -> Any:
+    return field(metadata={"unit": unit, "source": source, "sign": sign})
+
+
+@dataclass(frozen=True)
+class RemusParams:
+    """Rigid-body and hydrodynamic coefficients of the 3-DOF model, eq (2).
+
+    Derived quantities (``M_1``, ``a_12`` ...) are properties, never fields.
+    """
+
+    m: float = _p("kg", "paper Table 1", "positive")
+    I_z: float = _p("kg m^2", "paper Table 1", "positive")
+    X_u: float = _p("kg/s", "paper Table 1 (linear surge damping)", "negative")
+    Y_v: float = _p("kg/s", "paper Table 1 (linear sway damping)", "negative")
+    N_r: float = _p("kg m^2/s", "paper Table 1 (linear yaw damping)", "negative")
+    X_udot: float = _p("kg", "paper Table 1 (surge added mass)", "nonpositive")
+    Y_vdot: float = _p("kg", "paper Table 1 (sway added mass)", "nonpositive")
+    N_rdot: float = _p("kg m^2", "paper Table 1 (yaw added inertia)", "nonpositive")
+    name: str = field(default="custom", metadata={"unit": "", "source": "label"})
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name == "name":
+                continue
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"plant parameter '{f.name}': found {value!r}, expected a number")
+            if not math.isfinite(value):
+                raise ValueError(f"plant parameter '{f.name}': found {value!r}, expected a finite number")
+            sign = f.metadata["sign"]
+            bad = (
+                (sign == "positive" and value <= 0)
+                or (sign == "negative" and value >= 0)
+                or (sign == "nonpositive" and value > 0)
+            )
+            if bad:
+                raise ValueError(f"plant parameter '{f.name}': found {value!r}, expected a {sign} number")
+        if self.m - self.X_udot <= 0 or self.m - self.Y_vdot <= 0 or self.I_z - self.N_rdot <= 0:
+            raise ValueError("plant parameters: the mass and inertia including added mass must be positive")
+
+    # Derived quantities of eq (2).
+    @property
+    def M_1(self) -> float:
+        """``1/(m - X_udot)`` (1/kg)."""
+        return 1.0 / (self.m - self.X_udot)
+
+    @property
+    def M_2(self) -> float:
+        """``1/(m - Y_vdot)`` (1/kg)."""
+        return 1.0 / (self.m - self.Y_vdot)
+
+    @property
+    def M_3(self) -> float:
+        """``1/(I_z - N_rdot)`` (1/(kg m^2)); the paper's ``M_6``."""
+        return 1.0 / (self.I_z - self.N_rdot)
+
+    @property
+    def a_12(self) -> float:
+        """``Y_vdot - X_udot`` (kg)."""
+        return self.Y_vdot - self.X_udot
+
+    @property
+    def a_13(self) -> float:
+        """``X_udot - m`` (kg); the paper's ``a_16``."""
+        return self.X_udot - self.m
+
+    @property
+    def a_23(self) -> float:
+        """``m - Y_vdot`` (kg); the paper's ``a_26``."""
+        return self.m - self.Y_vdot
+
+    def coefficients(self) -> tuple[float, ...]:
+        """``(M_1, M_2, M_3, X_u, Y_v, N_r, a_12, a_13, a_23)``, the arguments of :func:`remus_rhs`."""
+        return (self.M_1, self.M_2, self.M_3, self.X_u, self.Y_v, self.N_r, self.a_12, self.a_13, self.a_23)
+
+    def as_dict(self) -> dict[str, float | str]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def scaled(self, **factors: float) -> "RemusParams":
+        """A copy with the named coefficients multiplied by the given factors."""
+        return replace(self, name=f"{self.name}*", **{k: getattr(self, k) * v for k, v in factors.items()})
+
+    @staticmethod
+    def units() -> dict[str, str]:
+        return {f.name: f.metadata["unit"] for f in fields(RemusParams) if f.name != "name"}
+
+
+#: The paper's Table 1 (REMUS). ``N_rdot = -35.5`` is the paper's value (equal to
+#: ``Y_vdot``); Prestero (2001) gives -4.88 kg m^2 (see EQUATIONS.md).
+PAPER = RemusParams(
+    m=30.48,
+    I_z=3.45,
+    X_u=-8.8065,
+    Y_v=-65.5457,
+    N_r=-6.7352,
+    X_udot=-0.93,
+    Y_vdot=-35.5,
+    N_rdot=-35.5,
+    name="paper",
+)
+
+PARAMETER_SETS: dict[str, RemusParams] = {"paper": PAPER}
+
+
+def remus_rhs(psi, u, v, r, tau_u, tau_r, d_1, d_2, M_1, M_2, M_3, X_u, Y_v, N_r, a_12, a_13, a_23):
+    """Elementwise right-hand side of eqs (1), (2), (36).
+
+    Every argument is a float or an array of one shape (broadcasting); the
+    function is pure and works unchanged under ``numba.njit`` on floats.
+    Returns ``(x_dot, y_dot, psi_dot, u_dot, v_dot, r_dot)``.
+    """
+    c = np.cos(psi)
+    s = np.sin(psi)
+    x_dot = u * c - v * s  # eq (1)
+    y_dot = u * s + v * c  # eq (1)
+    psi_dot = r  # eq (1)
+    u_dot = M_1 * (X_u * u + a_23 * v * r + tau_u) + d_1  # eq (2), (36)
+    v_dot = M_2 * (Y_v * v + a_13 * u * r)  # eq (2): sway unactuated
+    r_dot = M_3 * (N_r * r + a_12 * u * v + tau_r) + d_2  # eq (2), (36)
+    return x_dot, y_dot, psi_dot, u_dot, v_dot, r_dot
+
+
+def rhs(t, x, u, params: RemusParams = PAPER, d=None) -> np.ndarray:
+    """State derivative ``f(t, x, u, params, d)`` of eqs (1), (2), (36).
+
+    Parameters
+    ----------
+    t : float
+        Time (s); the model is time invariant, ``t`` is accepted for the
+        python-control ``updfcn`` signature.
+    x : array_like, shape (6,) or (6, B)
+        ``(x, y, psi, u, v, r)`` in (m, m, rad, m/s, m/s, rad/s).
+    u : array_like, shape (2,) or (2, B)
+        ``(tau_u, tau_r)`` in (N, N m).
+    params : RemusParams or array_like of shape (9,) or (9, B)
+        A parameter set, or its :meth:`RemusParams.coefficients` (one column
+        per batch element, for batches of perturbed plants).
+    d : array_like, shape (2,) or (2, B), optional
+        ``(d_1, d_2)`` in (m/s^2, rad/s^2); zero when omitted.
+
+    Returns
+    -------
+    ndarray, the shape of ``x`` (a new array; ``x`` is never modified).
+    """
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    if x.shape[0] != 6:
+        raise ValueError(f"x: found shape {x.shape}, expected (6,) or (6, B)")
+    if u.shape[0] != 2:
+        raise ValueError(f"u: found shape {u.shape}, expected (2,) or (2, B)")
+    d1, d2 = (0.0, 0.0) if d is None else np.asarray(d, dtype=float)
+    coeffs = params.coefficients() if isinstance(params, RemusParams) else np.asarray(params, dtype=float)
+    out = remus_rhs(x[2], x[3], x[4], x[5], u[0], u[1], d1, d2, *coeffs)
+    return np.stack(np.broadcast_arrays(*out))
+
+
+@dataclass(frozen=True)
+class Plant:
+    """A registered plant: a pure right-hand side and its named parameter sets."""
+
+    name: str
+    description: str
+    rhs: Any
+    parameter_sets: dict[str, Any]
+    state_names: tuple[str, ...] = STATE_NAMES
+    state_units: tuple[str, ...] = STATE_UNITS
+    input_names: tuple[str, ...] = INPUT_NAMES
+    input_units: tuple[str, ...] = INPUT_UNITS
+
+    def params(self, name: str):
+        try:
+            return self.parameter_sets[name]
+        except KeyError:
+            from bench.registry import UnknownNameError
+
+            raise UnknownNameError("parameter set", name, list(self.parameter_sets)) from None
+
+
+REMUS_3DOF = Plant(
+    name="remus-3dof",
+    description="REMUS AUV, 3-DOF horizontal plane, eqs (1), (2), (36); Table 1 parameters ('paper')",
+    rhs=rhs,
+    parameter_sets=PARAMETER_SETS,
+)
