@@ -1,0 +1,82 @@
+"""The ``bench`` command line.
+
+Each subcommand lives in its own module, imported only when used, which
+defines ``add_arguments(parser)`` and ``run(args) -> int``. Bad input (a
+malformed scenario, an unknown name, a bad option value) prints one line
+``bench: error: ...`` to stderr and exits with status 2 before anything is
+written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from bench import __version__
+
+__all__ = ["COMMANDS", "InputError", "main"]
+
+#: subcommand -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "list": ("bench.cmd_list", "list registered controllers, plants, cases and disturbances"),
+    "run": ("bench.cmd_run", "run one controller x case x disturbance, or the whole matrix (--all)"),
+    "report": ("bench.report", "regenerate reports/ (tables, figures) from a results folder"),
+    "check": ("bench.claims", "check the paper's claims on a results folder"),
+    "view": ("bench.recordings", "open a case x disturbance recording in the Rerun viewer"),
+    "sweep": ("bench.sweep", "seeded Monte Carlo sweep described by a TOML file"),
+    "perf": ("bench.perf", "measure the engine's speed against a plain solve_ivp loop"),
+    "tune": ("bench.tune", "tune a controller's gains by minimising a cost"),
+}
+
+
+class InputError(ValueError):
+    """Bad command-line input (exit status 2)."""
+
+
+def _input_errors() -> tuple[type[BaseException], ...]:
+    from bench.registry import UnknownNameError
+    from bench.scenarios import ScenarioError
+
+    return (InputError, ScenarioError, UnknownNameError)
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="bench", description="auv-bench: trajectory tracking benchmark for AUVs")
+    parser.add_argument("--version", action="version", version=f"auv-bench {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_, description=help_)
+        if only is None or only == name:
+            try:
+                mod = importlib.import_module(module)
+            except ModuleNotFoundError as exc:
+                if exc.name != module:
+                    raise
+                p.set_defaults(_missing=module)
+                continue
+            mod.add_arguments(p)
+            p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(command if command in COMMANDS else None)
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    if getattr(args, "_missing", None):
+        print(f"bench: error: command '{args.command}' is not available in this version", file=sys.stderr)
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except _input_errors() as exc:
+        print(f"bench: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,106 @@
+"""Per-run metrics, pure functions of a run's trace and control-grid statistics.
+
+Every metric is defined once, with its formula and unit, in
+``datasets/README.md`` (section "Metrics"). Summary:
+
+``e(t) = sqrt((x - x_d)^2 + (y - y_d)^2)`` (m), the position error, on the
+logged grid (100 Hz by default); integrals by the trapezoidal rule over
+``[0, t_end]``.
+
+=================  =========================================  ===========
+column             formula                                    unit
+=================  =========================================  ===========
+iae                int |e| dt                                 m s
+ise                int e^2 dt                                 m^2 s
+itae               int t |e| dt                               m s^2
+rms_error          sqrt(ise / t_end)                          m
+max_error          max e                                      m
+settling_time      first t with e <= band for all later t     s
+ss_rms_error       RMS of e over the last ss_window s         m
+ss_max_error       max of e over the last ss_window s         m
+ss_max_abs_r       max |r| over the last ss_window s          rad/s
+effort_u, effort_r int tau^2 dt on the control grid           N^2 s, N^2 m^2 s
+peak_tau_u, _r     max |tau| on the control grid              N, N m
+tv_tau_u, _r       sum |tau[k+1] - tau[k]| on the control grid N, N m
+=================  =========================================  ===========
+
+The band is 0.05 m and the steady-state window the last 10 s by default.
+Steady-state metrics and the settling time are NaN for a run that did not
+reach its full duration (status other than ``ok``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+import numpy as np
+
+__all__ = ["METRIC_COLUMNS", "IDENTITY_COLUMNS", "first_time_within", "position_error", "run_metrics", "trapezoid"]
+
+IDENTITY_COLUMNS = ("controller", "case", "disturbance", "status", "message", "t_end")
+METRIC_COLUMNS = (
+    "iae", "ise", "itae", "rms_error", "max_error", "settling_time", "ss_rms_error", "ss_max_error",
+    "ss_max_abs_r", "effort_u", "effort_r", "peak_tau_u", "peak_tau_r", "tv_tau_u", "tv_tau_r",
+)
+METRIC_UNITS = {
+    "t_end": "s", "iae": "m s", "ise": "m^2 s", "itae": "m s^2", "rms_error": "m", "max_error": "m",
+    "settling_time": "s", "ss_rms_error": "m", "ss_max_error": "m", "ss_max_abs_r": "rad/s",
+    "effort_u": "N^2 s", "effort_r": "N^2 m^2 s", "peak_tau_u": "N", "peak_tau_r": "N m",
+    "tv_tau_u": "N", "tv_tau_r": "N m",
+}
+
+
+def trapezoid(y: np.ndarray, t: np.ndarray) -> float:
+    if len(t) < 2:
+        return 0.0
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
+
+
+def position_error(trace: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Euclidean distance to the reference (m)."""
+    col = lambda k: np.asarray(trace[k], dtype=float)  # noqa: E731
+    return np.hypot(col("x") - col("x_d"), col("y") - col("y_d"))
+
+
+def first_time_within(t: np.ndarray, value: np.ndarray, band: float) -> float:
+    """First time after which ``|value| <= band`` holds for every later sample; NaN if never."""
+    outside = np.flatnonzero(~(np.abs(value) <= band))
+    if len(outside) == 0:
+        return float(t[0])
+    k = outside[-1] + 1
+    return float(t[k]) if k < len(t) else math.nan
+
+
+def run_metrics(
+    trace: Mapping[str, np.ndarray],
+    control_stats: Mapping[str, float],
+    status: str,
+    duration: float,
+    band: float = 0.05,
+    ss_window: float = 10.0,
+) -> dict[str, Any]:
+    """The metric columns of one run (see the module docstring)."""
+    t = np.asarray(trace["t"], dtype=float)
+    e = position_error(trace)
+    t_end = float(t[-1]) if len(t) else 0.0
+    finite = np.isfinite(e)
+    tf, ef = t[finite], e[finite]
+    ise = trapezoid(ef * ef, tf)
+    full = status == "ok" and t_end >= duration - 1e-9
+    ss = finite & (t >= duration - ss_window - 1e-9)
+    nan = math.nan
+    out = {
+        "iae": trapezoid(ef, tf),
+        "ise": ise,
+        "itae": trapezoid(tf * ef, tf),
+        "rms_error": math.sqrt(ise / t_end) if t_end > 0 else nan,
+        "max_error": float(ef.max()) if len(ef) else nan,
+        "settling_time": first_time_within(t, e, band) if full else nan,
+        "ss_rms_error": float(np.sqrt(np.mean(e[ss] ** 2))) if full and ss.any() else nan,
+        "ss_max_error": float(e[ss].max()) if full and ss.any() else nan,
+        "ss_max_abs_r": float(np.abs(np.asarray(trace["r"])[ss]).max()) if full and ss.any() else nan,
+    }
+    for key in ("effort_u", "effort_r", "peak_tau_u", "peak_tau_r", "tv_tau_u", "tv_tau_r"):
+        out[key] = float(control_stats.get(key, nan))
+    return out

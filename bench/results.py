@@ -1,0 +1,58 @@
+"""A results folder: traces in, metrics table out.
+
+The metrics table is built by one function, :func:`metrics_table`, from runs
+given as ``(trace, summary)`` pairs: from memory right after a run, or read
+back from the folder's trace files by :func:`load_runs`, so ``bench report``
+regenerates exactly what ``bench run`` wrote.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from bench.atomic import atomic_path
+from bench.metrics import IDENTITY_COLUMNS, METRIC_COLUMNS, run_metrics
+from bench.traces import TRACE_NAME, read_trace
+
+__all__ = ["load_runs", "metrics_table", "read_metrics", "write_metrics"]
+
+METRICS_CSV = "metrics.csv"
+METRICS_PARQUET = "metrics.parquet"
+
+
+def metrics_table(runs: Iterable[tuple[Mapping[str, np.ndarray], Mapping[str, Any]]], band: float = 0.05,
+                  ss_window: float = 10.0) -> pd.DataFrame:
+    """One row per run: identity columns then :data:`bench.metrics.METRIC_COLUMNS`."""
+    rows = []
+    for trace, summary in runs:
+        duration = summary["config"]["settings"]["duration"]
+        row = {k: summary[k] for k in IDENTITY_COLUMNS}
+        row |= run_metrics(trace, summary["control_stats"], summary["status"], duration, band, ss_window)
+        rows.append(row)
+    df = pd.DataFrame(rows, columns=[*IDENTITY_COLUMNS, *METRIC_COLUMNS])
+    return df.sort_values(["controller", "case", "disturbance"], kind="stable").reset_index(drop=True)
+
+
+def write_metrics(df: pd.DataFrame, out: str | Path) -> tuple[Path, Path]:
+    out = Path(out)
+    csv, parquet = out / METRICS_CSV, out / METRICS_PARQUET
+    with atomic_path(csv) as tmp:
+        df.to_csv(tmp, index=False, float_format="%.10g")
+    with atomic_path(parquet) as tmp:
+        df.to_parquet(tmp, index=False)
+    return csv, parquet
+
+
+def read_metrics(out: str | Path) -> pd.DataFrame:
+    return pd.read_parquet(Path(out) / METRICS_PARQUET)
+
+
+def load_runs(out: str | Path) -> list[tuple[pd.DataFrame, dict[str, Any]]]:
+    """Every ``<controller>/<case>/<disturbance>/trace.parquet`` under ``out``, sorted."""
+    paths = sorted(Path(out).glob(f"*/*/*/{TRACE_NAME}"))
+    return [read_trace(p) for p in paths]
