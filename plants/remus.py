@@ -28,6 +28,7 @@ import numpy as np
 __all__ = [
     "PAPER",
     "PARAMETER_SETS",
+    "PRESTERO2001",
     "REMUS_3DOF",
     "Plant",
     "RemusParams",
@@ -145,7 +146,28 @@ PAPER = RemusParams(
     name="paper",
 )
 
-PARAMETER_SETS: dict[str, RemusParams] = {"paper": PAPER}
+#: REMUS 100 as published by Prestero (2001), where a coefficient exists in this
+#: model's form. ``m``, ``I_z``, ``X_udot``, ``Y_vdot`` and ``N_rdot`` are Prestero's
+#: (thesis, Tables 4.1-4.5; also in Sgarioto's 2006 coefficient file used by Hall and
+#: Anstee): of these only ``N_rdot`` differs from the paper (-4.88 against -35.5 kg m^2).
+#: ``X_u``, ``Y_v``, ``N_r`` have no counterpart: Prestero's damping is quadratic
+#: (``X_u|u|``, ``Y_v|v|``, ``N_r|r|``) or speed dependent (``Y_uv``,
+#: ``N_ur``), and the cross terms ``Y_r``, ``N_v``, ``Y_ur``, ``N_uv`` have no place in
+#: eq (2). The paper's linear values are kept for those, so the set isolates the
+#: added-inertia mismatch the paper's Table 1 carries.
+PRESTERO2001 = RemusParams(
+    m=30.48,
+    I_z=3.45,
+    X_u=-8.8065,
+    Y_v=-65.5457,
+    N_r=-6.7352,
+    X_udot=-0.93,
+    Y_vdot=-35.5,
+    N_rdot=-4.88,
+    name="prestero2001",
+)
+
+PARAMETER_SETS: dict[str, RemusParams] = {"paper": PAPER, "prestero2001": PRESTERO2001}
 
 
 def remus_rhs(psi, u, v, r, tau_u, tau_r, d_1, d_2, M_1, M_2, M_3, X_u, Y_v, N_r, a_12, a_13, a_23):
