@@ -203,10 +203,21 @@ class SlidingModeController(Controller):
 
     kernel = staticmethod(smc_law)
 
+    def kinematic_args(self) -> tuple[float, float, float, float, float]:
+        """``(saturated, k_x, k_y, l_x, l_y)`` selecting the kinematic layer in :func:`smc_law`.
+
+        The hook subclasses override: eq (10) here (``saturated = 1``, the
+        gains' ``k_x, k_y, l_x, l_y``); ``saturated = 0`` selects eq (9) with
+        ``k = k_x``, and eq (7) when ``k_x = 0`` as well.
+        """
+        g = self.gains
+        return (1.0 if self.saturated else 0.0, g.k_x, g.k_y, g.l_x, g.l_y)
+
     def kernel_args(self) -> np.ndarray:
         """``saturated``, the nominal model's coefficients and the gains, in :func:`smc_law` order."""
         g = self.gains
-        return np.array([1.0 if self.saturated else 0.0, *self.model.coefficients(), g.k_x, g.k_y, g.l_x, g.l_y,
+        saturated, k_x, k_y, l_x, l_y = self.kinematic_args()
+        return np.array([saturated, *self.model.coefficients(), k_x, k_y, l_x, l_y,
                          g.lambda_1, g.lambda_2, g.lambda_3, g.k_1, g.k_2, g.W_1, g.W_2, g.gamma, g.b_min])
 
     def singular_message(self, t: float, signals: dict[str, np.ndarray], i: int) -> str:

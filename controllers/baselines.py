@@ -1,0 +1,136 @@
+"""The two sliding-mode baselines of the paper: Ashrafiuon et al. (eq 7) and its
+correction (eq 9), each under the paper's dynamic layer (eqs 16-24).
+
+References
+----------
+Paper: "Trajectory Tracking Sliding Mode Control of Underactuated AUVs",
+section 4.1 (eqs 7, 8, 9), section 5 (gains). Ashrafiuon et al. [6] (eq 7) and
+the correction proposed in [26] (eq 9). ``../shared/docs/EQUATIONS.md``
+section 3 states the three kinematic layers, section 4 the shared dynamic layer.
+
+The three SMC variants differ only in the earth-frame velocity ``w = (p, q)``
+they ask for (EQUATIONS.md section 3):
+
+=====================  ===================  ===================
+law                    ``p``                ``q``
+=====================  ===================  ===================
+eq (7), Ashrafiuon     ``x_d'``             ``y_d'``
+eq (9), corrected      ``x_d' - k x_e``     ``y_d' - k y_e``
+=====================  ===================  ===================
+
+Both reuse :func:`controllers.smc.smc_law` (its linear kinematic layer,
+``saturated = 0``, with ``k = 0`` for eq (7)); no part of the law is copied
+here. Each has its own frozen gains dataclass holding exactly the gains its
+law uses, so the logged configuration shows nothing the law ignores.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from bench.registry import controllers
+from controllers.smc import SlidingModeController, SMCGains
+
+__all__ = ["AshrafiuonGains", "AshrafiuonSMC", "CorrectedGains", "CorrectedSMC", "DynamicLayerGains"]
+
+
+def _check_non_negative(gains) -> None:
+    for f in fields(gains):
+        value = getattr(gains, f.name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise ValueError(f"gain '{f.name}': found {value!r}, expected a finite non-negative number")
+
+
+# The defaults are read from SMCGains, the one place holding the paper's values
+# (section 5): the dynamic layer is the same law with the same gains.
+@dataclass(frozen=True)
+class DynamicLayerGains:
+    """Gains of the dynamic layer (16)-(24) alone; defaults are the paper's, section 5."""
+
+    lambda_1: float = SMCGains.lambda_1  #: surge surface, eq (16) (1/s)
+    lambda_2: float = SMCGains.lambda_2  #: sway surface integral gain, eq (17) (1/s^2)
+    lambda_3: float = SMCGains.lambda_3  #: sway surface, eq (17) (1/s)
+    k_1: float = SMCGains.k_1  #: proportional reaching gain, eq (20) (1/s)
+    k_2: float = SMCGains.k_2  #: proportional reaching gain, eq (21) (1/s)
+    W_1: float = SMCGains.W_1  #: switching gain, eq (20) (m/s^2)
+    W_2: float = SMCGains.W_2  #: switching gain, eq (21) (m/s^3)
+    gamma: float = SMCGains.gamma  #: slope of tanh(gamma s) replacing sign(s) (not given by the paper)
+    b_min: float = SMCGains.b_min  #: |b| below this is singular (m/(s kg m^2))
+
+    def __post_init__(self) -> None:
+        _check_non_negative(self)
+
+
+@dataclass(frozen=True)
+class AshrafiuonGains(DynamicLayerGains):
+    """Gains of eq (7) with the dynamic layer (16)-(24); defaults are the paper's, section 5.
+
+    Eq (7) has no position feedback, hence no position gain: these are the
+    dynamic layer's gains and nothing else.
+    """
+
+
+@dataclass(frozen=True)
+class CorrectedGains(DynamicLayerGains):
+    """Gains of eq (9) with the dynamic layer (16)-(24).
+
+    The paper gives no ``k`` for eq (9); the default ``k = 0.5`` (1/s) equals
+    the paper's ``k_x = k_y`` of eq (10), so the two laws have the same
+    position gain near the reference (where ``tanh`` is linear).
+    """
+
+    k: float = SMCGains.k_x  #: position gain of eq (9) (1/s); = k_x, the paper gives none
+
+
+class _LinearLayerSMC(SlidingModeController):
+    """The dynamic layer (16)-(24) under the linear kinematic layer of eq (9)."""
+
+    saturated = False
+
+    def position_gain(self) -> float:
+        """``k`` of eq (9) (1/s); 0 gives eq (7)."""
+        raise NotImplementedError
+
+    def kinematic_args(self) -> tuple[float, float, float, float, float]:
+        """``saturated = 0`` (linear layer, ``k = k_x``); ``k_y``, ``l_x``, ``l_y`` are unused by it."""
+        k = self.position_gain()
+        return (0.0, k, k, 1.0, 1.0)
+
+
+@controllers.register("smc-ashrafiuon")
+class AshrafiuonSMC(_LinearLayerSMC):
+    """Ashrafiuon et al. [6]: desired velocities of eq (7), no position feedback; dynamic layer eqs (16)-(24).
+
+    ``u_d = x_d' cos psi + y_d' sin psi``, ``v_d = -x_d' sin psi + y_d' cos psi``:
+    the constants ``C_1, C_2`` of eq (8) never enter, so an initial offset is
+    never corrected (case II), and from rest on the circle ``u_d(0) = 0`` makes
+    ``b = 0`` in eq (23) at ``t = 0`` (EQUATIONS.md section 4): the run ends
+    ``singular``.
+    """
+
+    name = "smc-ashrafiuon"
+    description = "Ashrafiuon et al.'s SMC: desired velocities eq (7) (no position feedback), control (16)-(24)"
+    equations = "eqs (7), (16)-(24)"
+    Gains = AshrafiuonGains
+
+    def position_gain(self) -> float:
+        return 0.0
+
+
+@controllers.register("smc-corrected")
+class CorrectedSMC(_LinearLayerSMC):
+    """The correction of [26]: desired velocities of eq (9); dynamic layer eqs (16)-(24).
+
+    ``p = x_d' - k x_e``, ``q = y_d' - k y_e``: linear, unsaturated position
+    feedback. ``k = 0.5`` (1/s) unless configured: the paper gives no value for
+    eq (9); 0.5 is its ``k_x = k_y`` of eq (10).
+    """
+
+    name = "smc-corrected"
+    description = "Corrected SMC of [26]: desired velocities eq (9) (k = 0.5 unless set), control (16)-(24)"
+    equations = "eqs (9), (16)-(24)"
+    Gains = CorrectedGains
+
+    def position_gain(self) -> float:
+        return self.gains.k

@@ -1,0 +1,409 @@
+"""A linearised LQR baseline: tracking-error dynamics in the reference's path frame,
+linearised about the reference's trim motion, designed with python-control.
+
+References
+----------
+Paper: "Trajectory Tracking Sliding Mode Control of Underactuated AUVs",
+section 1 (linearisation about an operating forward speed as the usual
+alternative to SMC), eqs (1), (2) (the plant). Issue 3 of this project (the
+baselines). A. E. Bryson and Y.-C. Ho, *Applied Optimal Control*, 1975,
+section 5.4 (choice of the weights: ``Q_ii = 1 / (max acceptable x_i)^2``,
+``R_jj = 1 / (max acceptable u_j)^2``). python-control 0.10: ``control.nlsys``,
+``control.find_operating_point``, ``control.linearize``, ``control.lqr``.
+
+Error coordinates
+-----------------
+Our references are lines and circles: the reference moves at a constant speed
+``V`` (m/s) with a constant turn rate ``omega`` (rad/s) along its path angle
+``chi_d = atan2(y_d', x_d')``. In the frame that moves and turns with it
+(the *path frame*) the tracking-error dynamics are time invariant::
+
+    e_s   =  cos(chi_d) x_e + sin(chi_d) y_e            along-track error (m)
+    e_n   = -sin(chi_d) x_e + cos(chi_d) y_e            cross-track error (m, left positive)
+    theta = psi - chi_d                                  heading relative to the path (rad)
+
+    e_s'   = u cos(theta) - v sin(theta) - V + omega e_n      eq (1) turned by -chi_d
+    e_n'   = u sin(theta) + v cos(theta)     - omega e_s
+    theta' = r - omega
+    u', v', r'                                                eq (2), sway unactuated
+
+(:func:`error_dynamics`, built from :func:`plants.remus.remus_rhs` evaluated at
+``psi = theta``, so the velocities are the plant's own).
+
+Trim
+----
+The *trim* is the equilibrium of these dynamics on the reference,
+``e_s = e_n = 0``: the constant surge ``u_0``, sway ``v_0``, yaw rate
+``r_0 = omega``, relative heading ``theta_0`` and inputs ``tau_u0, tau_r0`` at
+which the underactuated vehicle moves with the reference. It is solved
+numerically from the plant with :func:`control.find_operating_point` (states
+``e_s, e_n`` fixed at 0, the other four states and both inputs free), never by
+hand. On a line ``v_0 = 0``; on a turn the sway equation forces
+``v_0 = -a_13 u_0 r_0 / Y_v != 0``: the vehicle crabs, with its nose turned
+inwards by the crab angle ``atan2(v_0, u_0)``, so the desired heading is
+``psi_d = chi_d + theta_0 = chi_d - atan2(v_0, u_0)``.
+
+Law
+---
+Error vector ``e = (e_s, e_n, e_psi, e_u, e_v, e_r)`` with
+``e_psi = wrap(psi - psi_d)`` in (-pi, pi] (``arctan2(sin, cos)``),
+``e_u = u - u_0``, ``e_v = v - v_0``, ``e_r = r - r_0``::
+
+    (tau_u, tau_r) = (tau_u0, tau_r0) - K e
+
+``K`` (2 x 6) is :func:`control.lqr` on :func:`control.linearize` of
+:func:`error_dynamics` at the trim. The trim and ``K`` are constant per
+reference; :meth:`LQRController.design` computes them once per distinct
+``(V, omega)`` (cached) and hands them to the elementwise kernel
+:func:`lqr_law` as per-element arguments. The desired surge and sway
+(signals ``u_d``, ``v_d``) are the trim's ``u_0``, ``v_0``.
+
+Weights (Bryson's rule, :class:`LQRGains`): ``Q = diag(1 / e_max^2)``,
+``R = diag(1 / tau_max^2)``, with the largest errors and inputs we accept:
+
+=============  =========  =======================================================
+quantity       maximum    why
+=============  =========  =======================================================
+``e_s``        1 m        along-track lag; weighted less than the path error
+``e_n``        0.5 m      cross-track error: the path error proper
+``e_psi``      0.5 rad    ~30 deg, beyond which the linearisation is poor
+``e_u``        0.5 m/s    half the reference speed
+``e_v``        0.5 m/s    sway is unactuated; only its deviation from trim
+``e_r``        0.5 rad/s  half the circle's turn rate
+``tau_u``      40 N       the order of the largest trim force (36 N, circle)
+``tau_r``      20 N m     ~3 times the circle's trim moment (6.7 N m)
+=============  =========  =======================================================
+
+Closed-loop poles of the linearisation (1/s): slowest -0.51 (and
+-0.57 +- 0.61j / 0.67j) on the two lines, -0.66 +- 1.12j on the circle, so
+an initial error decays by ``exp(-0.5 * 20) ~ 5e-5`` before the last 10 s of a
+30 s run. The weights are not critical: halving or doubling any of
+``e_n_max``, ``e_psi_max``, ``e_v_max``, ``e_r_max``, ``tau_u_max``,
+``tau_r_max`` keeps every case tracked to < 1 cm over the last 10 s
+(measured). The one that matters is the ratio ``e_s_max / e_u_max``, which
+sets the along-track bandwidth: doubling it (``e_s_max = 2`` or
+``e_u_max = 0.25``) moves the slowest pole to -0.25 and leaves ~5 cm on the
+offset line after 20 s; 8 times it leaves 0.5 m. Without disturbance the
+initial errors are far beyond these maxima (the circle starts 115 deg off the
+desired heading, the offset line 5 m behind), so the peak inputs exceed
+``tau_max`` (~300 N, ~210 N m); the plant has no actuator limits.
+
+No integral action. It was tried (integrators of ``e_s``, ``e_n`` through
+``control.lqr(..., integral_action=...)``, also with tanh-limited integration
+against windup). Integral weights strong enough to remove a constant
+disturbance's offset (eq 37) within a 30 s run (maxima of 2 m s) wind up on
+the offset line's 5 m initial lag, push the surge to 3-4 m/s, where the
+lateral loop designed at 1 m/s (whose Munk moment ``a_12 u v`` grows with
+``u``) loses the heading, and the run drifts off by tens of metres; weaker
+ones (3-10 m s) do not converge within 30 s: they left the last-10 s error
+under disturbance about the same (0.11-0.27 m against 0.15-0.22 m) while
+raising the undisturbed one from < 1 mm to 1-18 cm. The LQR is therefore a
+pure state feedback; its bounded steady offset under the constant disturbance
+(~0.2 m) is a documented property of this baseline.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import control
+import numpy as np
+
+from bench.control import Controller
+from bench.registry import controllers
+from bench.scenarios import reference_kernel
+from plants.remus import PAPER, RemusParams, remus_rhs
+
+__all__ = [
+    "ERROR_NAMES",
+    "LQRController",
+    "LQRDesign",
+    "LQRGains",
+    "design_lqr",
+    "error_dynamics",
+    "error_system",
+    "find_trim",
+    "lqr_law",
+    "reference_motion",
+]
+
+#: The LQR's state, in the order of the columns of K.
+ERROR_NAMES = ("e_s", "e_n", "e_psi", "e_u", "e_v", "e_r")
+#: Arguments of :func:`lqr_law` after the reference: 6 trim values, then the 12 entries of K.
+N_KERNEL_ARGS = 18
+
+
+# ---------------------------------------------------------------------------
+# the pure law
+# ---------------------------------------------------------------------------
+def lqr_law(x, y, psi, u, v, r,
+            x_d, y_d, x_d1, y_d1, x_d2, y_d2, x_d3, y_d3,
+            u_0, v_0, r_0, theta_0, tau_u0, tau_r0,
+            K_us, K_un, K_upsi, K_uu, K_uv, K_ur,
+            K_rs, K_rn, K_rpsi, K_ru, K_rv, K_rr):
+    """The LQR tracking law, elementwise (floats or arrays of one shape).
+
+    A controller kernel (see :class:`bench.control.Controller`) without
+    integrator states. The reference sample gives the path angle
+    ``chi_d = atan2(y_d', x_d')``; the arguments after it are the trim
+    (``u_0, v_0`` m/s, ``r_0`` rad/s, ``theta_0`` rad, ``tau_u0`` N, ``tau_r0``
+    N m) and the two rows of ``K`` (columns in the order of :data:`ERROR_NAMES`).
+    Returns ``(tau_u, tau_r, u_d, v_d, e_u, e_v, e_s, e_n, e_psi, e_r,
+    singular)``: the control, the signals, and ``singular`` (always false: the
+    law is defined everywhere).
+    """
+    chi = np.arctan2(y_d1, x_d1)  # path angle of the reference (rad)
+    c = np.cos(chi)
+    s = np.sin(chi)
+    x_e = x - x_d
+    y_e = y - y_d
+    e_s = c * x_e + s * y_e  # along-track (m)
+    e_n = -s * x_e + c * y_e  # cross-track (m), left of the path positive
+    a = psi - chi - theta_0  # psi - psi_d
+    e_psi = np.arctan2(np.sin(a), np.cos(a))  # wrapped to (-pi, pi]
+    e_u = u - u_0
+    e_v = v - v_0
+    e_r = r - r_0
+    tau_u = tau_u0 - (K_us * e_s + K_un * e_n + K_upsi * e_psi + K_uu * e_u + K_uv * e_v + K_ur * e_r)
+    tau_r = tau_r0 - (K_rs * e_s + K_rn * e_n + K_rpsi * e_psi + K_ru * e_u + K_rv * e_v + K_rr * e_r)
+    zero = 0.0 * x
+    u_d = u_0 + zero  # desired surge and sway: the trim, (B,) like the state
+    v_d = v_0 + zero
+    singular = zero > 1.0
+    return tau_u, tau_r, u_d, v_d, e_u, e_v, e_s, e_n, e_psi, e_r, singular
+
+
+# ---------------------------------------------------------------------------
+# design: error dynamics, trim, linearisation, LQR
+# ---------------------------------------------------------------------------
+def error_dynamics(t, xi, tau, params: dict[str, Any]) -> np.ndarray:
+    """Path-frame tracking-error dynamics, ``updfcn(t, x, u, params)`` of :func:`control.nlsys`.
+
+    ``xi = (e_s, e_n, theta, u, v, r)`` (m, m, rad, m/s, m/s, rad/s) with
+    ``theta = psi - chi_d``; ``tau = (tau_u, tau_r)`` (N, N m); ``params``
+    holds ``speed`` ``V`` (m/s), ``turn_rate`` ``omega`` (rad/s) and
+    ``coefficients``, the plant's :meth:`RemusParams.coefficients`.
+    """
+    e_s, e_n, theta, u, v, r = xi
+    V, omega = params["speed"], params["turn_rate"]
+    # The plant at psi = theta: its (x_dot, y_dot) is the velocity in the path frame.
+    x_dot, y_dot, psi_dot, u_dot, v_dot, r_dot = remus_rhs(theta, u, v, r, tau[0], tau[1], 0.0, 0.0,
+                                                           *params["coefficients"])
+    return np.array([
+        x_dot - V + omega * e_n,  # e_s'
+        y_dot - omega * e_s,  # e_n'
+        psi_dot - omega,  # theta'
+        u_dot,
+        v_dot,
+        r_dot,
+    ])
+
+
+def error_system(speed: float, turn_rate: float, model: RemusParams = PAPER) -> control.NonlinearIOSystem:
+    """:func:`error_dynamics` as a :func:`control.nlsys`, for a reference at ``speed`` (m/s), ``turn_rate`` (rad/s)."""
+    return control.nlsys(
+        error_dynamics, None,
+        states=["e_s", "e_n", "theta", "u", "v", "r"], inputs=["tau_u", "tau_r"], outputs=0,
+        params={"speed": float(speed), "turn_rate": float(turn_rate), "coefficients": model.coefficients()},
+        name="remus_path_error",
+    )
+
+
+def find_trim(sys: control.NonlinearIOSystem) -> tuple[np.ndarray, np.ndarray]:
+    """Trim of :func:`error_system`: its equilibrium with ``e_s = e_n = 0``.
+
+    Solved by :func:`control.find_operating_point` (states ``e_s, e_n`` fixed,
+    the other four states and both inputs free) from the guess "surge at the
+    reference's speed, heading along the path, yaw rate = turn rate, no
+    input". Returns ``(states, inputs)``: ``(0, 0, theta_0, u_0, v_0, r_0)``
+    and ``(tau_u0, tau_r0)``. Raises ``RuntimeError`` if no forward-moving trim
+    is found.
+    """
+    V, omega = sys.params["speed"], sys.params["turn_rate"]
+    guess = [0.0, 0.0, 0.0, V, 0.0, omega]
+    op = control.find_operating_point(sys, guess, [0.0, 0.0], ix=[0, 1], return_result=True,
+                                      root_kwargs={"options": {"xtol": 1e-13}})
+    states, inputs, result = op.states, op.inputs, op.result
+    residual = float(np.max(np.abs(error_dynamics(0.0, states, inputs, sys.params))))
+    if not result.success or not residual < 1e-10 or not states[3] > 0:
+        raise RuntimeError(
+            f"lqr: no forward trim for speed {V:g} m/s, turn rate {omega:g} rad/s "
+            f"(solver: {result.message}; residual {residual:.3g}; u_0 = {states[3]:.3g} m/s)")
+    return states, inputs
+
+
+@dataclass(frozen=True)
+class LQRGains:
+    """Bryson's-rule maxima defining ``Q = diag(1/e_max^2)`` and ``R = diag(1/tau_max^2)``.
+
+    See the module docstring for why each value.
+    """
+
+    e_s_max: float = 1.0  #: along-track error (m)
+    e_n_max: float = 0.5  #: cross-track error (m)
+    e_psi_max: float = 0.5  #: heading error (rad)
+    e_u_max: float = 0.5  #: surge error (m/s)
+    e_v_max: float = 0.5  #: sway error (m/s)
+    e_r_max: float = 0.5  #: yaw-rate error (rad/s)
+    tau_u_max: float = 40.0  #: surge force (N)
+    tau_r_max: float = 20.0  #: yaw moment (N m)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+                raise ValueError(f"gain '{f.name}': found {value!r}, expected a finite positive number")
+
+    @property
+    def Q(self) -> np.ndarray:
+        """(6, 6) state weight (1/unit^2), order of :data:`ERROR_NAMES`."""
+        m = np.array([self.e_s_max, self.e_n_max, self.e_psi_max, self.e_u_max, self.e_v_max, self.e_r_max])
+        return np.diag(1.0 / m**2)
+
+    @property
+    def R(self) -> np.ndarray:
+        """(2, 2) input weight (1/N^2, 1/(N m)^2)."""
+        return np.diag(1.0 / np.array([self.tau_u_max, self.tau_r_max]) ** 2)
+
+
+@dataclass(frozen=True)
+class LQRDesign:
+    """The design about one reference motion: trim, linearisation, weights, gain."""
+
+    speed: float  #: reference speed V (m/s)
+    turn_rate: float  #: reference turn rate omega (rad/s)
+    trim_states: np.ndarray  #: (6,) (e_s, e_n, theta_0, u_0, v_0, r_0) (m, m, rad, m/s, m/s, rad/s)
+    trim_inputs: np.ndarray  #: (2,) (tau_u0, tau_r0) (N, N m)
+    A: np.ndarray  #: (6, 6) linearised error dynamics at the trim
+    B: np.ndarray  #: (6, 2)
+    Q: np.ndarray  #: (6, 6) state weight
+    R: np.ndarray  #: (2, 2) input weight
+    K: np.ndarray  #: (2, 6) gain: tau = tau_0 - K e
+    poles: np.ndarray  #: (6,) closed-loop eigenvalues of A - B K (1/s)
+
+    @property
+    def trim(self) -> dict[str, float]:
+        """The trim by name (m/s, rad/s, rad, N, N m); ``crab_angle = atan2(v_0, u_0) = -theta_0``."""
+        _, _, theta_0, u_0, v_0, r_0 = (float(v) for v in self.trim_states)
+        return {"u_0": u_0, "v_0": v_0, "r_0": r_0, "theta_0": theta_0, "crab_angle": math.atan2(v_0, u_0),
+                "tau_u0": float(self.trim_inputs[0]), "tau_r0": float(self.trim_inputs[1])}
+
+    def kernel_args(self) -> np.ndarray:
+        """``(u_0, v_0, r_0, theta_0, tau_u0, tau_r0, *K[0], *K[1])``, the arguments of :func:`lqr_law`."""
+        t = self.trim
+        return np.array([t["u_0"], t["v_0"], t["r_0"], t["theta_0"], t["tau_u0"], t["tau_r0"],
+                         *self.K[0], *self.K[1]])
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain floats and lists, for the run's logged configuration."""
+        return {
+            "speed": self.speed,
+            "turn_rate": self.turn_rate,
+            "trim": self.trim,
+            "Q_diag": np.diag(self.Q).tolist(),
+            "R_diag": np.diag(self.R).tolist(),
+            "K": self.K.tolist(),
+            "K_columns": list(ERROR_NAMES),
+            "closed_loop_poles_real": self.poles.real.tolist(),
+            "closed_loop_poles_imag": self.poles.imag.tolist(),
+        }
+
+
+def design_lqr(speed: float, turn_rate: float, model: RemusParams = PAPER, gains: LQRGains = LQRGains()) -> LQRDesign:
+    """Trim, linearisation and LQR gain for a reference moving at ``speed`` (m/s), turning at ``turn_rate`` (rad/s)."""
+    sys = error_system(speed, turn_rate, model)
+    xeq, ueq = find_trim(sys)
+    lin = control.linearize(sys, xeq, ueq)
+    K, _, poles = control.lqr(lin, gains.Q, gains.R)
+    return LQRDesign(float(speed), float(turn_rate), np.asarray(xeq), np.asarray(ueq),
+                     np.asarray(lin.A), np.asarray(lin.B), gains.Q, gains.R, np.asarray(K), np.asarray(poles))
+
+
+def reference_motion(coefficients: np.ndarray, horizon: float = 20.0) -> tuple[float, float]:
+    """``(V, omega)``: speed (m/s) and turn rate (rad/s) of one reference, coefficients shape (10,).
+
+    Sampled on ``[0, horizon]`` s. Raises ``ValueError`` unless both are
+    constant (a line or a circle) and ``V > 0`` (a path frame needs a moving
+    reference).
+    """
+    coefficients = np.asarray(coefficients, dtype=float)
+    t = np.linspace(0.0, horizon, 41)
+    _, _, x1, y1, x2, y2, _, _ = (np.broadcast_to(c, t.shape) for c in reference_kernel(t, *coefficients))
+    speed = np.hypot(x1, y1)
+    if not np.all(speed > 1e-9):
+        raise ValueError(f"lqr: reference {coefficients.tolist()}: found speed {speed.min():g} m/s, "
+                         "expected a moving reference (speed > 0)")
+    turn = (x1 * y2 - y1 * x2) / speed**2
+    V, omega = float(speed[0]), float(turn[0])
+    if np.ptp(speed) > 1e-9 * max(1.0, V) or np.ptp(turn) > 1e-9 * max(1.0, abs(omega)):
+        raise ValueError(
+            f"lqr: reference {coefficients.tolist()}: speed in [{speed.min():g}, {speed.max():g}] m/s, "
+            f"turn rate in [{turn.min():g}, {turn.max():g}] rad/s; expected both constant (a line or a circle)")
+    return V, omega
+
+
+# ---------------------------------------------------------------------------
+# controller
+# ---------------------------------------------------------------------------
+@controllers.register("lqr")
+class LQRController(Controller):
+    """Linearised LQR on the path-frame tracking errors about the reference's trim motion (python-control)."""
+
+    name = "lqr"
+    description = "LQR on the path-frame tracking errors, linearised about the reference's trim (python-control)"
+    equations = "eqs (1), (2) in path-frame error coordinates, linearised about the trim; LQR, Bryson weights"
+    state_names = ()
+    signal_names = ("u_d", "v_d", "e_u", "e_v", "e_s", "e_n", "e_psi", "e_r")
+    signal_units = {"u_d": "m/s", "v_d": "m/s", "e_u": "m/s", "e_v": "m/s", "e_s": "m", "e_n": "m",
+                    "e_psi": "rad", "e_r": "rad/s"}
+    Gains = LQRGains
+
+    kernel = staticmethod(lqr_law)
+
+    def __init__(self, model: RemusParams = PAPER, gains: LQRGains | None = None, **overrides: float):
+        super().__init__(model, gains, **overrides)
+        # Derived data, not run state: designs are a pure function of (model, gains, V, omega).
+        self._designs: dict[tuple[float, float], LQRDesign] = {}  # cache: (V, omega) -> design
+        self._element_designs: list[tuple[float, float]] = []  # per batch element of the last design()
+        self._args: np.ndarray | None = None
+
+    def design(self, references: np.ndarray) -> None:
+        """Trim and gain for each distinct reference of the batch, ``references`` (10, B)."""
+        references = np.asarray(references, dtype=float)
+        if references.ndim != 2 or references.shape[0] != 10:
+            raise ValueError(f"references: found shape {references.shape}, expected (10, B)")
+        motion: dict[tuple[float, ...], tuple[float, float]] = {}  # reference -> (V, omega)
+        keys, columns = [], []
+        for col in references.T:
+            ref_key = tuple(col.tolist())
+            if ref_key not in motion:
+                motion[ref_key] = reference_motion(col)
+            key = motion[ref_key]
+            if key not in self._designs:
+                self._designs[key] = design_lqr(*key, model=self.model, gains=self.gains)
+            keys.append(key)
+            columns.append(self._designs[key].kernel_args())
+        self._element_designs = keys
+        self._args = np.stack(columns, axis=1) if columns else np.zeros((N_KERNEL_ARGS, 0))
+
+    def designs(self) -> list[LQRDesign]:
+        """The design of each element of the batch last passed to :meth:`design`."""
+        return [self._designs[k] for k in self._element_designs]
+
+    def kernel_args(self) -> np.ndarray:
+        """(18, B): trim and K per element, in :func:`lqr_law` order."""
+        if self._args is None:
+            raise RuntimeError("lqr: design(references) must be called before compute()")
+        return self._args
+
+    def config(self) -> dict[str, Any]:
+        """The Bryson maxima with Q, R; per distinct reference the trim, K and closed-loop poles."""
+        out = super().config()
+        out["gains"] = asdict(self.gains) | {"Q_diag": np.diag(self.gains.Q).tolist(),
+                                             "R_diag": np.diag(self.gains.R).tolist()}
+        distinct = list(dict.fromkeys(self._element_designs))
+        out["designs"] = [self._designs[k].as_dict() for k in distinct]
+        out["design_of_element"] = [distinct.index(k) for k in self._element_designs]
+        return out
