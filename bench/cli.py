@@ -71,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "_missing", None):
         print(f"bench: error: command '{args.command}' is not available in this version", file=sys.stderr)
         return 2
+    args.argv = ["bench", *argv]  # the command line as given, for the manifest
     try:
         return int(args._run(args) or 0)
     except _input_errors() as exc:
