@@ -4,13 +4,18 @@ Reads only the results folder (traces and their metadata), so a report can be
 regenerated from any results folder without running anything. Writes
 ``metrics.md`` (one table per case, a row per controller x disturbance,
 figures rounded to 3 significant digits so the file is stable across
-machines).
+machines), the figures under ``figures/`` (:mod:`bench.figures`: the paper's
+Figs 3-29 for every case x disturbance, every controller side by side, and a
+summary heat map), a copy of the results folder's ``manifest.json``, and the
+results page ``README.md`` (:mod:`bench.report_page`). Headless (Agg); never
+needs the Rerun viewer.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -58,14 +63,36 @@ def metrics_markdown(df: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def write_report(runs_dir: str | Path, reports_dir: str | Path) -> list[Path]:
-    """Write the report of ``runs_dir`` into ``reports_dir``; returns the files written."""
+def write_report(runs_dir: str | Path, reports_dir: str | Path, workers: int | None = None) -> list[Path]:
+    """Write the report of ``runs_dir`` into ``reports_dir``; returns the files written.
+
+    ``metrics.md``; the figures under ``figures/`` (:func:`bench.figures.write_figures`,
+    ``workers`` processes); a copy of the results folder's ``manifest.json`` when
+    there is one; and the page ``README.md`` (:mod:`bench.report_page`) linking them.
+    """
+    from bench.claims import evaluate_claims
+    from bench.figures import write_figures
+    from bench.report_page import copy_manifest, readme_markdown
+
     runs = load_runs(runs_dir)
     df = metrics_table(runs)
     reports_dir = Path(reports_dir)
     path = reports_dir / "metrics.md"
     atomic_write_text(path, metrics_markdown(df))
-    return [path]
+    written = [path]
+    figures = write_figures(runs, reports_dir, df=df, workers=workers)
+    written += [p for files in figures["cells"].values() for p in files.values()]
+    if figures["summary"] is not None:
+        written.append(figures["summary"])
+    manifest = copy_manifest(runs_dir, reports_dir)
+    if manifest is not None:
+        written.append(manifest)
+    page = reports_dir / "README.md"
+    atomic_write_text(page, readme_markdown(runs_dir, reports_dir, [s for _, s in runs], df,
+                                            evaluate_claims(runs_dir), figures["cells"], manifest,
+                                            figures["summary"]))
+    written.append(page)
+    return written
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -79,6 +106,14 @@ def run(args: argparse.Namespace) -> int:
         from bench.cli import InputError
 
         raise InputError(f"argument 'dir': found '{args.dir}', expected a results folder (run `bench run --all`)")
-    for path in write_report(args.dir, args.reports_dir):
-        print(f"wrote {path}")
+    t0 = time.perf_counter()
+    written = write_report(args.dir, args.reports_dir)
+    pngs = [p for p in written if p.suffix == ".png"]
+    for path in written:
+        if path.suffix != ".png":
+            print(f"wrote {path}")
+    if pngs:
+        size = sum(p.stat().st_size for p in pngs)
+        print(f"wrote {len(pngs)} figures in {pngs[0].parent} ({size / 1e6:.1f} MB)")
+    print(f"report in {time.perf_counter() - t0:.1f} s")
     return 0
