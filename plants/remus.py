@@ -155,17 +155,7 @@ PAPER = RemusParams(
 #: ``N_ur``), and the cross terms ``Y_r``, ``N_v``, ``Y_ur``, ``N_uv`` have no place in
 #: eq (2). The paper's linear values are kept for those, so the set isolates the
 #: added-inertia mismatch the paper's Table 1 carries.
-PRESTERO2001 = RemusParams(
-    m=30.48,
-    I_z=3.45,
-    X_u=-8.8065,
-    Y_v=-65.5457,
-    N_r=-6.7352,
-    X_udot=-0.93,
-    Y_vdot=-35.5,
-    N_rdot=-4.88,
-    name="prestero2001",
-)
+PRESTERO2001 = replace(PAPER, N_rdot=-4.88, name="prestero2001")
 
 PARAMETER_SETS: dict[str, RemusParams] = {"paper": PAPER, "prestero2001": PRESTERO2001}
 
