@@ -1,12 +1,32 @@
-"""``bench run``: one controller x case x disturbance, or the whole matrix (``--all``).
+"""``bench run``: one controller x case x disturbance, or a named suite's matrix (``--suite``, ``--all``).
 
 Everything is validated before anything runs or is written: names (registered
-id, or a path to a case/disturbance TOML file), the ``--scenario`` file and
-the step options. Each run's trace goes to
+id, or a path to a case/disturbance TOML file), the ``--scenario`` file, the
+``--gains`` file and the step options. Each run's trace goes to
 ``DIR/<controller>/<case>/<disturbance>/trace.parquet`` (default ``DIR`` =
-``datasets/runs``); the metrics table to ``DIR/metrics.csv`` and
-``DIR/metrics.parquet``; with ``--all`` the report to ``--reports-dir``
-(default ``reports/``) unless ``--no-report``.
+``datasets/runs``, or the suite's ``out``); the metrics table to
+``DIR/metrics.csv`` and ``DIR/metrics.parquet``; with a suite the report to
+``--reports-dir`` (default ``reports/``, or the suite's ``reports_dir``) unless
+``--no-report``.
+
+Suites (``datasets/suites/*.toml``, :class:`bench.scenarios.Suite`): ``--suite
+paper`` is the paper's ideal matrix, what ``--all`` runs; ``--suite realistic``
+the same matrix with actuator limits, 20 Hz control, measurement noise and a
+plant the controllers were not designed on. ``--controller``, ``--case``,
+``--disturbance`` narrow a suite's lists; the step options override its
+settings; ``--scenario`` replaces its settings and plant wholesale.
+
+Settings, lowest to highest precedence: defaults, the suite, the scenario file,
+the options. The controllers are built on their nominal model (``--model``,
+default the suite's, else ``paper``), with the gains of ``--gains FILE`` (a file
+``bench tune`` writes) for the controller that file names.
+
+Before anything runs, every case's reference is checked for feasibility
+(:func:`bench.feasibility.reference_warnings`, against the run's plant and
+actuator limits); warnings are printed and stored with each run
+(``config["warnings"]``, the metrics table's ``warnings`` column), as is a
+warning when the settings ask for actuators or noise the harness does not
+model yet (:func:`unsupported_features`).
 """
 
 from __future__ import annotations
@@ -15,39 +35,49 @@ import argparse
 import math
 import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 from bench import registry
 from bench.cli import InputError
 from bench.harness import RunResult, simulate_batch
 from bench.metrics import position_error
 from bench.results import metrics_table, write_metrics
-from bench.scenarios import SimSettings, load_scenario, resolve_case, resolve_disturbance
+from bench.scenarios import SimSettings, Suite, load_scenario, resolve_case, resolve_disturbance, resolve_suite
 from bench.traces import run_summary, write_trace
 
-__all__ = ["add_arguments", "plan_runs", "run", "run_plan"]
+__all__ = ["Plan", "add_arguments", "plan_runs", "run", "run_plan", "unsupported_features"]
 
 DEFAULT_OUT = Path("datasets/runs")
 DEFAULT_REPORTS = Path("reports")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--all", action="store_true", help="every registered controller x case x disturbance")
+    p.add_argument("--all", action="store_true", help="every registered controller x case x disturbance "
+                   "(the suite 'paper')")
+    p.add_argument("--suite", metavar="NAME|FILE", help="a named matrix from datasets/suites/ (paper, realistic) "
+                   "or a suite TOML file, into its own results and reports folders")
+    p.add_argument("--gains", type=Path, metavar="FILE", help="gains file (from `bench tune`) for the controller "
+                   "it names")
+    p.add_argument("--model", metavar="NAME", help="the controllers' nominal parameter set (default: the suite's, "
+                   "else paper)")
     p.add_argument("--controller", action="append", metavar="NAME", help="controller id (repeatable; default smc)")
     p.add_argument("--case", action="append", metavar="NAME|FILE", help="case id or case TOML (repeatable)")
     p.add_argument("--disturbance", action="append", metavar="NAME|FILE", help="disturbance id or TOML (repeatable)")
-    p.add_argument("--params", metavar="NAME", help="plant parameter set (default: paper)")
-    p.add_argument("--scenario", metavar="FILE", help="scenario TOML: case, disturbance, params, [simulation]")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR", help="results folder (default datasets/runs)")
+    p.add_argument("--params", metavar="NAME", help="plant parameter set (default: the suite's, else paper)")
+    p.add_argument("--scenario", metavar="FILE", help="scenario TOML: case, disturbance, params, [simulation], "
+                   "[actuators], [noise]")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="results folder (default the suite's, else datasets/runs)")
     p.add_argument("--duration", type=float, metavar="S", help="run length (s; default the case's, 30 s)")
     p.add_argument("--dt", type=float, metavar="S", help="plant RK4 step (s; default 0.001)")
     p.add_argument("--control-period", type=float, metavar="S", help="controller sample period (s; default 0.001)")
     p.add_argument("--log-rate", type=float, metavar="HZ", help="trace sample rate (Hz; default 100)")
     p.add_argument("--no-recordings", action="store_true", help="skip MCAP and .rrd logs (Parquet traces only)")
-    p.add_argument("--no-report", action="store_true", help="skip tables and figures (with --all)")
-    p.add_argument("--reports-dir", type=Path, default=DEFAULT_REPORTS, metavar="PATH",
-                   help="where the report goes (default reports/)")
+    p.add_argument("--no-report", action="store_true", help="skip tables and figures (with --all or --suite)")
+    p.add_argument("--reports-dir", type=Path, default=None, metavar="PATH",
+                   help="where the report goes (default the suite's, else reports/)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
 
 
@@ -67,38 +97,115 @@ def _settings(args: argparse.Namespace, base: SimSettings) -> SimSettings:
         raise InputError(f"options: {exc}") from None
 
 
-def plan_runs(args: argparse.Namespace):
-    """Resolve and validate every input; returns ``(controllers, cases, disturbances, params, settings)``."""
+def unsupported_features(settings: SimSettings) -> list[str]:
+    """Warnings for settings the harness does not model yet (``bench.harness.FEATURES`` lacks them).
+
+    The harness integration of :mod:`bench.actuators` and :mod:`bench.noise`
+    declares itself with ``FEATURES = frozenset({"actuators", "noise"})`` in
+    :mod:`bench.harness`; until then such runs are ideal and say so.
+    """
+    from bench import harness
+
+    features = getattr(harness, "FEATURES", frozenset())
+    out = []
+    if not settings.actuators.is_ideal and "actuators" not in features:
+        out.append("[actuators] not applied: the harness does not model actuators yet (applied = commanded)")
+    if not settings.noise.is_zero and "noise" not in features:
+        out.append("[noise] not applied: the harness does not add measurement noise yet (the controller sees "
+                   "the true state)")
+    return out
+
+
+@dataclass
+class Plan:
+    """Everything ``bench run`` resolved and validated; iterates as ``(controllers, cases, disturbances,
+    params, settings)``."""
+
+    controllers: list
+    cases: list
+    disturbances: list
+    params: Any
+    settings: SimSettings
+    model: Any = None  #: the controllers' nominal parameter set
+    gains: dict[str, dict[str, float]] = field(default_factory=dict)  #: controller name -> gain overrides
+    suite: Suite | None = None
+    out: Path = DEFAULT_OUT
+    reports_dir: Path = DEFAULT_REPORTS
+    warnings: dict[str, list[str]] = field(default_factory=dict)  #: case id -> warnings of its runs
+
+    def __iter__(self):
+        return iter((self.controllers, self.cases, self.disturbances, self.params, self.settings))
+
+    @property
+    def matrix(self) -> bool:
+        return self.suite is not None
+
+
+def plan_runs(args: argparse.Namespace) -> Plan:
+    """Resolve and validate every input (see the module docstring); nothing runs, nothing is written."""
+    from bench.feasibility import reference_warnings
+
+    suite_name = getattr(args, "suite", None) or ("paper" if args.all else None)
+    suite = resolve_suite(suite_name) if suite_name else None
     scenario = load_scenario(args.scenario) if args.scenario else None
-    settings = _settings(args, scenario.simulation if scenario else SimSettings())
-    if args.all:
-        ctrl_names = args.controller or registry.controllers.names()
-        case_names = args.case or registry.cases.names()
-        dist_names = args.disturbance or registry.disturbances.names()
+    base = scenario.simulation if scenario else (suite.simulation if suite else SimSettings())
+    settings = _settings(args, base)
+    gains: dict[str, dict[str, float]] = {}
+    gains_name = None
+    if getattr(args, "gains", None) is not None:
+        from bench.tune import gain_overrides, load_gains
+
+        gains_name, values = load_gains(args.gains)
+        gains[gains_name] = gain_overrides(registry.controllers.get(gains_name), values, f"gains file {args.gains}")
+    if suite is not None:
+        ctrl_names = args.controller or list(suite.controllers) or registry.controllers.names()
+        case_names = args.case or list(suite.cases) or registry.cases.names()
+        dist_names = args.disturbance or list(suite.disturbances) or registry.disturbances.names()
     else:
-        ctrl_names = args.controller or ["smc"]
+        ctrl_names = args.controller or [gains_name or "smc"]
         case_names = args.case or ([scenario.case] if scenario and scenario.case else None)
         dist_names = args.disturbance or ([scenario.disturbance] if scenario and scenario.disturbance else ["none"])
         if not case_names:
-            raise InputError("option '--case': missing, expected a case id or TOML file (or use --all)")
+            raise InputError("option '--case': missing, expected a case id or TOML file (or use --all or --suite)")
     controllers = [registry.controllers.get(n) for n in ctrl_names]
+    if gains_name is not None and gains_name not in [c.name for c in controllers]:
+        raise InputError(f"gains file {args.gains}: controller '{gains_name}' is not among the run's controllers "
+                         f"({', '.join(c.name for c in controllers)})")
     cases = [resolve_case(n) for n in case_names]
     disturbances = [resolve_disturbance(n) for n in dist_names]
     plant = registry.plants.get("remus-3dof")
-    params = plant.params(args.params or (scenario.params if scenario and scenario.params else "paper"))
+    default_params = suite.params if suite else "paper"
+    params = plant.params(args.params or (scenario.params if scenario and scenario.params else default_params))
+    model = plant.params(getattr(args, "model", None) or (suite.model if suite else "paper"))
     for c in cases:
         duration = settings.duration if settings.duration is not None else c.duration
         n = round(duration / settings.control_period)
         if abs(n * settings.control_period - duration) > 1e-9 * max(duration, 1.0):
             raise InputError(f"case '{c.id}': duration {duration!r} s is not a multiple of the control period "
                              f"{settings.control_period!r} s")
-    return controllers, cases, disturbances, params, settings
+    if suite is not None:
+        suite.claim_ids()  # a suite naming an unknown claim is bad input
+    common = unsupported_features(settings)
+    warnings = {c.id: reference_warnings(c, settings.duration if settings.duration is not None else c.duration,
+                                         params, settings.actuators) + common for c in cases}
+    out = args.out if args.out is not None else (Path(suite.out) if suite else DEFAULT_OUT)
+    reports_dir = args.reports_dir if args.reports_dir is not None else (
+        Path(suite.reports_dir) if suite else DEFAULT_REPORTS)
+    return Plan(controllers, cases, disturbances, params, settings, model, gains, suite, out, reports_dir, warnings)
 
 
-def run_plan(controllers, cases, disturbances, params, settings, progress: bool = True) -> list[RunResult]:
-    """Every controller x case x disturbance; one batch per controller and case duration."""
+def run_plan(controllers, cases, disturbances, params, settings, progress: bool = True, *, model=None,
+             gains: dict[str, dict[str, float]] | None = None,
+             warnings: dict[str, list[str]] | None = None) -> list[RunResult]:
+    """Every controller x case x disturbance; one batch per controller and case duration.
+
+    Each controller is built on ``model`` (its default when None) with
+    ``gains[name]`` as overrides; ``warnings[case id]`` is stored in each run's
+    ``config["warnings"]``.
+    """
     from tqdm import tqdm
 
+    gains = gains or {}
     results: list[RunResult] = []
     cells = [(c, d) for c in cases for d in disturbances]
     bar = tqdm(total=len(controllers) * len(cells), unit="run", disable=not progress, file=sys.stderr,
@@ -107,20 +214,72 @@ def run_plan(controllers, cases, disturbances, params, settings, progress: bool 
         groups: dict[float, list] = {}
         for c, d in cells:
             groups.setdefault(settings.duration or c.duration, []).append((c, d))
+        overrides = gains.get(cls.name, {})
         for group in groups.values():
-            batch = simulate_batch(cls(), [c for c, _ in group], [d for _, d in group], params, settings)
+            ctrl = cls(model=model, **overrides) if model is not None else cls(**overrides)
+            batch = simulate_batch(ctrl, [c for c, _ in group], [d for _, d in group], params, settings)
+            if warnings is not None:
+                for r in batch:
+                    r.config["warnings"] = list(warnings.get(r.case, []))
             results.extend(batch)
             bar.update(len(batch))
     bar.close()
     return results
 
 
-def _write(results: list[RunResult], controllers, out: Path, recordings: bool) -> None:
+def _write(results: list[RunResult], controllers, out: Path, recordings: bool,
+           argv: list[str] | None = None, started=None) -> dict[str, float]:
+    """Traces (Parquet; with ``recordings`` also MCAP and the ``.rrd`` per cell), metrics, manifest.
+
+    Per-run files are written by a thread pool (zstd, Arrow and Parquet release
+    the GIL) while this thread writes the Rerun recordings; each file is a pure
+    function of its run, so the output does not depend on the scheduling.
+    ``argv`` (the command line) and ``started`` (an aware UTC ``datetime``)
+    go to ``DIR/manifest.json``. Returns the seconds spent per kind of output
+    (also in the manifest).
+    """
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    from bench.manifest import utc_now, write_manifest
+    from bench.mcap_io import write_mcap
+    from bench.recordings import write_recordings
+
+    started = started or utc_now()
     units = {cls.name: getattr(cls, "signal_units", {}) for cls in controllers}
-    for r in results:
-        write_trace(r, out, units.get(r.controller))
+    timings: dict[str, float] = {"parquet": 0.0, "mcap": 0.0, "rrd": 0.0}
+
+    def per_run(r: RunResult) -> tuple[list[Path], float, float]:
+        t_a = time.perf_counter()
+        paths = [write_trace(r, out, units.get(r.controller))]
+        t_b = time.perf_counter()
+        if recordings:
+            paths.append(write_mcap(r, out, units.get(r.controller, {})))
+        return paths, t_b - t_a, time.perf_counter() - t_b
+
+    t_logs = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool:
+        futures = [pool.submit(per_run, r) for r in results]
+        t_rrd = time.perf_counter()
+        rrd_paths = write_recordings(results, out) if recordings else []
+        timings["rrd"] = time.perf_counter() - t_rrd
+        files = {}
+        for r, fut in zip(results, futures):
+            paths, t_parquet, t_mcap = fut.result()
+            files[(r.controller, r.case, r.disturbance)] = paths
+            timings["parquet"] += t_parquet
+            timings["mcap"] += t_mcap
+    timings["traces_and_logs_wall"] = time.perf_counter() - t_logs
     df = metrics_table((r.trace, run_summary(r)) for r in results)
     write_metrics(df, out)
+    write_manifest(out, results, argv=argv, started=started, files=files, recordings=rrd_paths, timings=timings)
+    if recordings:
+        size = sum(p.stat().st_size for ps in files.values() for p in ps if p.suffix == ".mcap")
+        size_rrd = sum(p.stat().st_size for p in rrd_paths)
+        print(f"logs: {len(results)} MCAP ({size / 1e6:.1f} MB), {len(rrd_paths)} recordings "
+              f"({size_rrd / 1e6:.1f} MB); traces and logs written in {timings['traces_and_logs_wall']:.2f} s",
+              file=sys.stderr)
+    return timings
 
 
 def _summary(results: list[RunResult], wall: float) -> str:
@@ -135,14 +294,30 @@ def _summary(results: list[RunResult], wall: float) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    controllers, cases, disturbances, params, settings = plan_runs(args)
+    from bench.manifest import utc_now
+
+    started = utc_now()
+    plan = plan_runs(args)
+    args.out, args.reports_dir = plan.out, plan.reports_dir
+    for w in dict.fromkeys(w for ws in plan.warnings.values() for w in ws):
+        print(f"warning: {w}", file=sys.stderr)
+    controllers, cases, disturbances, params, settings = plan
     t0 = time.perf_counter()
-    results = run_plan(controllers, cases, disturbances, params, settings, progress=not args.quiet)
-    _write(results, controllers, args.out, recordings=not args.no_recordings)
-    if args.all and not args.no_report:
+    results = run_plan(controllers, cases, disturbances, params, settings, progress=not args.quiet,
+                       model=plan.model, gains=plan.gains, warnings=plan.warnings)
+    _write(results, controllers, args.out, recordings=not args.no_recordings, argv=list(sys.argv), started=started)
+    if plan.matrix and not args.no_report:
         from bench.report import write_report
 
         write_report(args.out, args.reports_dir)
     print(_summary(results, time.perf_counter() - t0))
-    print(f"results in {args.out}" + ("" if not args.all or args.no_report else f", report in {args.reports_dir}"))
+    print(f"results in {args.out}" + ("" if not plan.matrix or args.no_report else f", report in {args.reports_dir}"))
+    if plan.matrix:
+        claims, sid = plan.suite.claim_ids(), plan.suite.id
+        if not claims:
+            print(f"suite '{sid}': none of the paper's claims applies (see {plan.suite.source}); nothing to check")
+        elif plan.suite.claims == "all":
+            print(f"suite '{sid}': check the paper's claims with `bench check {args.out}`")
+        else:
+            print(f"suite '{sid}': the claims {', '.join(claims)} apply (`bench check {args.out}` checks every claim)")
     return 0

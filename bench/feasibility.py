@@ -14,18 +14,34 @@ Checks, on the reference sampled at 100 Hz over the run:
 * zero dynamics (eq 32): on the sliding surfaces the yaw rate is set by
   ``(1 + M_2 a_13) u_d r = -p' sin psi + q' cos psi - M_2 Y_v v_d``, which needs
   forward motion ``u_d > 0`` (the paper's assumption after eq 32); a reference
-  whose speed falls below ``min_speed`` leaves ``r`` unbounded there.
+  whose speed falls below ``min_speed`` leaves ``r`` unbounded there;
+* actuation (:func:`check_actuation`, when the run has actuator limits): the
+  quasi-steady trim of eq (2) along the reference, on the plant the run uses:
+  speed ``U = |p_d'|``, yaw rate ``r = kappa_s U`` (``kappa_s`` the signed
+  curvature), sway from ``v_dot = 0``: ``v = -a_13 u r / Y_v``, ``u = U /
+  sqrt(1 + (a_13 r / Y_v)^2)``, then ``tau_u = -X_u u - a_23 v r`` and ``tau_r =
+  -N_r r - a_12 u v`` (``u_dot = r_dot = 0``). A trim beyond ``tau_u_max`` or
+  ``tau_r_max`` cannot be held by any law. On the paper's circle (1 m, 1 rad/s) it
+  needs about 36 N and 6.7 N m, against the ``remus-limits`` 22 N and 4.83 N m.
+
+:func:`reference_warnings` runs every check that applies to a run; ``bench run``
+prints its warnings and stores them with each run (``config["warnings"]``, and
+the ``warnings`` column of the metrics table).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from bench.actuators import Actuators
 from bench.scenarios import Case
+from plants.remus import PAPER, RemusParams
 
-__all__ = ["REMUS_LIMITS", "VehicleLimits", "check_reference"]
+__all__ = ["REMUS_LIMITS", "VehicleLimits", "check_actuation", "check_reference", "reference_warnings",
+           "trim_controls"]
 
 
 @dataclass(frozen=True)
@@ -71,3 +87,51 @@ def check_reference(case: Case, duration: float | None = None, limits: VehicleLi
 
 def limits_dict(limits: VehicleLimits = REMUS_LIMITS) -> dict[str, float]:
     return asdict(limits)
+
+
+def trim_controls(case: Case, params: RemusParams = PAPER, duration: float | None = None,
+                  rate: float = 100.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quasi-steady trim controls along the reference: ``(t, tau_u, tau_r)`` (s, N, N m).
+
+    See the module docstring (actuation); the reference is sampled at ``rate`` Hz.
+    """
+    T = case.duration if duration is None else duration
+    t = np.linspace(0.0, T, int(round(T * rate)) + 1)
+    ref = case.evaluate(t)
+    vel, acc = ref[1], ref[2]
+    U = np.hypot(vel[0], vel[1])
+    cross = vel[0] * acc[1] - vel[1] * acc[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(U > 0, cross / U**2, 0.0)  # kappa_s U = cross / U^3 * U
+    p = params
+    c = -p.a_13 * r / p.Y_v  # v = c u from v_dot = 0
+    u = U / np.sqrt(1.0 + c * c)
+    v = c * u
+    tau_u = -p.X_u * u - p.a_23 * v * r
+    tau_r = -p.N_r * r - p.a_12 * u * v
+    return t, tau_u, tau_r
+
+
+def check_actuation(case: Case, actuators: Actuators, params: RemusParams = PAPER, duration: float | None = None,
+                    rate: float = 100.0) -> list[str]:
+    """Warnings when the reference's quasi-steady trim exceeds the actuators' magnitude limits."""
+    if math.isinf(actuators.tau_u_max) and math.isinf(actuators.tau_r_max):
+        return []
+    t, tau_u, tau_r = trim_controls(case, params, duration, rate)
+    out = []
+    for name, trim, limit, unit in (("tau_u", tau_u, actuators.tau_u_max, "N"),
+                                    ("tau_r", tau_r, actuators.tau_r_max, "N m")):
+        over = np.flatnonzero(np.abs(trim) > limit)
+        if len(over):
+            out.append(f"case '{case.id}': steady {name} up to {np.abs(trim).max():.3g} {unit} (from t = "
+                       f"{t[over[0]]:.2f} s) > {name}_max {limit:g} {unit} (trim of eq 2, plant '{params.name}')")
+    return out
+
+
+def reference_warnings(case: Case, duration: float | None = None, params: RemusParams = PAPER,
+                       actuators: Actuators | None = None, limits: VehicleLimits = REMUS_LIMITS) -> list[str]:
+    """Every feasibility warning for a run of ``case``: :func:`check_reference`, then :func:`check_actuation`."""
+    out = check_reference(case, duration, limits)
+    if actuators is not None:
+        out += check_actuation(case, actuators, params, duration)
+    return out

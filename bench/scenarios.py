@@ -37,26 +37,37 @@ from typing import Any
 import numpy as np
 
 from bench import registry
+from bench.actuators import Actuators
+from bench.noise import Noise
 from bench.registry import provider
 
 __all__ = [
+    "Actuators",
     "Case",
     "Channel",
     "CircleReference",
     "Disturbance",
     "LineReference",
+    "Noise",
     "ScenarioError",
     "SimSettings",
+    "Suite",
     "builtin_cases",
     "builtin_disturbances",
     "data_dir",
     "disturbance_kernel",
+    "load_actuators",
     "load_case",
     "load_disturbance",
     "load_scenario",
+    "load_suite",
+    "parse_actuators",
+    "parse_noise",
     "reference_kernel",
     "resolve_case",
     "resolve_disturbance",
+    "resolve_suite",
+    "suite_names",
 ]
 
 
@@ -89,6 +100,7 @@ _EXPECT = {
     "finite": "a finite number",
     "positive": "a positive number",
     "nonnegative": "a non-negative number",
+    "limit": "a positive number or inf",
 }
 
 
@@ -100,7 +112,8 @@ def _build(cls: type, table: Any, where: str, prefix: str = "", **extra: Any):
     """Build dataclass ``cls`` from a TOML table, rejecting anything unexpected."""
     if not isinstance(table, dict):
         raise _fail(where, prefix.rstrip(".") or "(table)", table, "a table")
-    known = {f.name: f for f in fields(cls) if f.init and f.name not in extra}
+    # fields holding a sub-table (metadata "nested") come only through ``extra``
+    known = {f.name: f for f in fields(cls) if f.init and f.name not in extra and not f.metadata.get("nested")}
     for key in table:
         if key not in known:
             raise ScenarioError(
@@ -120,9 +133,13 @@ def _build(cls: type, table: Any, where: str, prefix: str = "", **extra: Any):
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise _fail(where, full, value, _EXPECT[check] + unit)
             value = float(value)
+            if check == "limit" and math.isinf(value) and value > 0:
+                values[name] = value  # +inf: no limit
+                continue
             if not math.isfinite(value):
-                raise _fail(where, full, value, "a finite number" + unit)
-            if (check == "positive" and value <= 0) or (check == "nonnegative" and value < 0):
+                raise _fail(where, full, value, ("a positive number or inf" if check == "limit" else "a finite number")
+                            + unit)
+            if (check in ("positive", "limit") and value <= 0) or (check == "nonnegative" and value < 0):
                 raise _fail(where, full, value, _EXPECT[check] + unit)
         elif check == "str":
             if not isinstance(value, str):
@@ -324,7 +341,13 @@ def _parse_disturbance(table: dict, where: str, default_id: str) -> Disturbance:
 # ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class SimSettings:
-    """How a run is integrated, sampled and logged."""
+    """How a run is integrated, sampled, measured, actuated and logged.
+
+    ``actuators`` and ``noise`` come from a scenario's ``[actuators]`` and
+    ``[noise]`` tables (not from ``[simulation]``); their defaults are ideal
+    (no limits, no lag, perfect measurement). See :mod:`bench.actuators` and
+    :mod:`bench.noise` for the semantics a harness gives them.
+    """
 
     dt: float = _num("s", 0.001, "positive", "plant RK4 step")
     control_period: float = _num("s", 0.001, "positive", "controller sample period (zero-order hold)")
@@ -332,10 +355,22 @@ class SimSettings:
     duration: float | None = _num("s", None, "positive", "run length; the case's when omitted")
     error_bound: float = _num("m", 100.0, "positive", "position error beyond which a run is 'diverged'")
     seed: int = field(default=0, metadata={"check": "int", "doc": "seed of the run's random draws"})
+    actuators: Actuators = field(default_factory=Actuators,
+                                 metadata={"nested": True, "doc": "actuator limits and lag, [actuators]"})
+    noise: Noise = field(default_factory=Noise, metadata={"nested": True, "doc": "measurement noise, [noise]"})
 
     def __post_init__(self) -> None:
         self.substeps  # validate  # noqa: B018
         self.log_every  # noqa: B018
+        if not isinstance(self.actuators, Actuators):
+            raise _FieldProblem("actuators", self.actuators, "an Actuators")
+        if not isinstance(self.noise, Noise):
+            raise _FieldProblem("noise", self.noise, "a Noise")
+
+    @property
+    def ideal(self) -> bool:
+        """Ideal actuators and perfect measurement (the paper's setting)."""
+        return self.actuators.is_ideal and self.noise.is_zero
 
     @property
     def substeps(self) -> int:
@@ -357,7 +392,11 @@ class SimSettings:
         return n
 
     def as_dict(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """JSON-able, logged with every run (``actuators`` and ``noise`` as tables)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["actuators"] = self.actuators.as_dict()
+        out["noise"] = self.noise.as_dict()
+        return out
 
 
 # ---------------------------------------------------------------------------
@@ -383,6 +422,82 @@ def load_disturbance(path: str | Path) -> Disturbance:
     return _parse_disturbance(_read_toml(path), str(path), path.stem)
 
 
+# ---------------------------------------------------------------------------
+# actuators and measurement noise ([actuators], [noise]; presets under datasets/actuators/)
+# ---------------------------------------------------------------------------
+_PRESET_KEYS = ("actuators", "description", "id", "sources", "title")
+
+
+def actuator_presets() -> list[str]:
+    """Ids of the presets under ``datasets/actuators/*.toml``."""
+    return sorted(p.stem for p in (data_dir() / "actuators").glob("*.toml"))
+
+
+def load_actuators(path: str | Path) -> Actuators:
+    """Read an actuator preset: ``id``, ``title``, ``description``, an ``[actuators]`` table and ``[sources]``.
+
+    ``[sources]`` maps a field of ``[actuators]`` to the text saying where its
+    number comes from (documentation, checked for its keys, not logged).
+    """
+    path = Path(path)
+    where = str(path)
+    table = dict(_read_toml(path))
+    for key in table:
+        if key not in _PRESET_KEYS:
+            raise ScenarioError(f"{where}: unknown key '{key}', expected one of: {', '.join(_PRESET_KEYS)}")
+    for key in ("id", "title", "description"):
+        if key in table and not isinstance(table[key], str):
+            raise _fail(where, key, table[key], "a string")
+    name = table.get("id", path.stem)
+    sources = table.get("sources", {})
+    if not isinstance(sources, dict):
+        raise _fail(where, "sources", sources, "a table")
+    names = [f.name for f in fields(Actuators) if f.name != "name"]
+    for key, text in sources.items():
+        if key not in names:
+            raise ScenarioError(f"{where}: unknown key 'sources.{key}', expected one of: {', '.join(names)}")
+        if not isinstance(text, str):
+            raise _fail(where, f"sources.{key}", text, "a string")
+    if "actuators" not in table:
+        raise ScenarioError(f"{where}: missing field 'actuators'")
+    return _build(Actuators, table["actuators"], where, "actuators.", name=name)
+
+
+def parse_actuators(value: Any, where: str) -> Actuators:
+    """An ``actuators`` entry of a scenario or suite: a table, a preset id or a preset ``.toml`` path (or absent)."""
+    if value is None:
+        return Actuators()
+    if isinstance(value, str):
+        if value.endswith(".toml"):
+            return load_actuators(value)
+        presets = actuator_presets()
+        if value not in presets:
+            import difflib
+
+            close = difflib.get_close_matches(value, presets, n=1, cutoff=0.5)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            raise _fail(where, "actuators", value, f"a table, a .toml file or a preset id (one of: "
+                        f"{', '.join(presets) or '(none)'}){hint}")
+        return load_actuators(data_dir() / "actuators" / f"{value}.toml")
+    if isinstance(value, dict):
+        return _build(Actuators, value, where, "actuators.")
+    raise _fail(where, "actuators", value, "a table, a .toml file or a preset id")
+
+
+def parse_noise(value: Any, where: str) -> Noise:
+    """A ``[noise]`` table of a scenario or suite (standard deviations per state), or absent (no noise)."""
+    if value is None:
+        return Noise()
+    return _build(Noise, value, where, "noise.")
+
+
+def _simulation(table: dict, where: str) -> SimSettings:
+    """``[simulation]`` with the file's ``[actuators]`` and ``[noise]``."""
+    return _build(SimSettings, table.get("simulation", {}), where, "simulation.",
+                  actuators=parse_actuators(table.get("actuators"), where),
+                  noise=parse_noise(table.get("noise"), where))
+
+
 @dataclass(frozen=True)
 class ScenarioFile:
     """A ``--scenario`` file: names of a case and disturbance, and simulation settings."""
@@ -393,19 +508,116 @@ class ScenarioFile:
     simulation: SimSettings = field(default_factory=SimSettings)
 
 
+_SCENARIO_KEYS = ("actuators", "case", "disturbance", "noise", "params", "simulation")
+
+
 def load_scenario(path: str | Path) -> ScenarioFile:
-    """Read a scenario file: optional ``case``, ``disturbance``, ``params`` and a ``[simulation]`` table."""
+    """Read a scenario file: optional ``case``, ``disturbance``, ``params``, a ``[simulation]`` table,
+    an ``[actuators]`` table (or ``actuators = "<preset id>"``) and a ``[noise]`` table."""
     path = Path(path)
     table = dict(_read_toml(path))
     where = str(path)
     for key in table:
-        if key not in {"case", "disturbance", "params", "simulation"}:
-            raise ScenarioError(f"{where}: unknown key '{key}', expected one of: case, disturbance, params, simulation")
+        if key not in _SCENARIO_KEYS:
+            raise ScenarioError(f"{where}: unknown key '{key}', expected one of: {', '.join(_SCENARIO_KEYS)}")
     for key in ("case", "disturbance", "params"):
         if key in table and not isinstance(table[key], str):
             raise _fail(where, key, table[key], "a registered name (string)")
-    sim = _build(SimSettings, table.get("simulation", {}), where, "simulation.")
+    sim = _simulation(table, where)
     return ScenarioFile(table.get("case"), table.get("disturbance"), table.get("params"), sim)
+
+
+# ---------------------------------------------------------------------------
+# named benchmark suites (datasets/suites/*.toml)
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Suite:
+    """A named benchmark matrix: what runs, on which plant, under which settings, where it goes.
+
+    ``controllers``, ``cases``, ``disturbances``: empty means every registered
+    one. ``params`` is the plant's parameter set, ``model`` the controllers'
+    nominal model (different: model mismatch). ``claims``: ``"all"`` (every
+    claim of :data:`bench.claims.CLAIMS`) or a list of claim ids that apply to
+    the suite's results (possibly empty).
+    """
+
+    id: str
+    title: str = ""
+    description: str = ""
+    out: str = "datasets/runs"
+    reports_dir: str = "reports"
+    controllers: tuple[str, ...] = ()
+    cases: tuple[str, ...] = ()
+    disturbances: tuple[str, ...] = ()
+    params: str = "paper"
+    model: str = "paper"
+    claims: str | tuple[str, ...] = "all"
+    simulation: SimSettings = field(default_factory=SimSettings)
+    source: str = ""
+
+    def claim_ids(self) -> tuple[str, ...]:
+        """The ids of the claims that apply (checked against :data:`bench.claims.CLAIMS`)."""
+        from bench.claims import CLAIMS
+
+        known = [c.id for c in CLAIMS]
+        if self.claims == "all":
+            return tuple(known)
+        for cid in self.claims:
+            if cid not in known:
+                raise _fail(self.source or self.id, "claims", cid, f"a claim id (one of: {', '.join(known)})")
+        return tuple(self.claims)
+
+
+_SUITE_STR = ("id", "title", "description", "out", "reports_dir", "params", "model")
+_SUITE_LISTS = ("controllers", "cases", "disturbances")
+_SUITE_KEYS = tuple(sorted(_SUITE_STR + _SUITE_LISTS + ("claims", "simulation", "actuators", "noise")))
+
+
+def load_suite(path: str | Path) -> Suite:
+    """Read a suite file (``datasets/suites/*.toml``); see :class:`Suite` for the keys."""
+    path = Path(path)
+    where = str(path)
+    table = dict(_read_toml(path))
+    for key in table:
+        if key not in _SUITE_KEYS:
+            raise ScenarioError(f"{where}: unknown key '{key}', expected one of: {', '.join(_SUITE_KEYS)}")
+    kw: dict[str, Any] = {"id": path.stem}
+    for key in _SUITE_STR:
+        if key in table:
+            if not isinstance(table[key], str) or (key != "description" and key != "title" and not table[key]):
+                raise _fail(where, key, table[key], "a non-empty string")
+            kw[key] = table[key]
+    for key in _SUITE_LISTS:
+        if key in table:
+            v = table[key]
+            if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
+                raise _fail(where, key, v, "a list of names (empty: every registered one)")
+            kw[key] = tuple(v)
+    if "claims" in table:
+        v = table["claims"]
+        if v != "all" and not (isinstance(v, list) and all(isinstance(x, str) for x in v)):
+            raise _fail(where, "claims", v, "'all' or a list of claim ids")
+        kw["claims"] = v if v == "all" else tuple(v)
+    return Suite(**kw, simulation=_simulation(table, where), source=where)
+
+
+def suite_names() -> list[str]:
+    """Ids of the suites under ``datasets/suites/*.toml``."""
+    return sorted(p.stem for p in (data_dir() / "suites").glob("*.toml"))
+
+
+def resolve_suite(name_or_path: str | Suite) -> Suite:
+    """A suite id (``datasets/suites/<id>.toml``), a path to a suite TOML file, or a :class:`Suite`."""
+    if isinstance(name_or_path, Suite):
+        return name_or_path
+    if name_or_path.endswith(".toml"):
+        return load_suite(name_or_path)
+    names = suite_names()
+    if name_or_path not in names:
+        from bench.registry import UnknownNameError
+
+        raise UnknownNameError("suite", name_or_path, names)
+    return load_suite(data_dir() / "suites" / f"{name_or_path}.toml")
 
 
 def _load_folder(sub: str, loader) -> dict[str, Any]:

@@ -1,0 +1,144 @@
+"""Measurement noise: Gaussian noise on the state the controller sees.
+
+The plant is integrated on the true state; the controller is sampled, every
+control period, on a *measurement* ``y = x + n``, ``n ~ N(0, diag(std^2))``
+with one standard deviation per state (:class:`Noise`): ``x, y`` (m), ``psi``
+(rad), ``u, v`` (m/s), ``r`` (rad/s). One draw per control sample ``k``
+(``t_k = k T_c``), independent across samples and states (white on the
+control grid). Sampled control at 10-50 Hz is the scenario's
+``control_period`` (:class:`bench.scenarios.SimSettings`).
+
+Seeds and common random numbers
+-------------------------------
+The draws of a run come from ``numpy.random.SeedSequence(seed,
+spawn_key=(h("measurement-noise"), h(case), h(disturbance)[, replicate]))``
+(``h``: a stable 63-bit hash of the name, the same as :mod:`bench.sweep`'s; the
+first key separates this stream from a sweep's parameter draws), driving a
+``PCG64`` generator. The key holds the seed, the case and the disturbance and
+**not** the controller: every controller meets exactly the same noise (common
+random numbers), so a difference between two laws is never a difference of
+luck. The standard normals do not depend on the standard deviations either
+(``n = std * z``), so two noise levels see the same realisation, scaled.
+Row ``k`` is always control sample ``k`` (the generator fills rows in order),
+so a shorter run sees the first rows of a longer one.
+
+Semantics in the harness (the contract for the engine integration)
+-------------------------------------------------------------------
+Before the loop, per batch element ``i``:
+``N[i] = draw_noise(noise, n_ctrl + 1, settings.seed, case.id, disturbance.id)``
+(shape ``(n_ctrl + 1, 6)``; for a batch, :func:`draw_noise_batch`, shape
+``(B, n_ctrl + 1, 6)``, 8 bytes x 6 x samples per run: 29 KB for 30 s at 20 Hz).
+At control step ``k`` the controller (and only the controller) gets
+``measure(x, y, psi, u, v, r, *N[i, k])``; the reference, the disturbance,
+the end-of-run rules (position error, non-finite state), the metrics and the
+logged states use the true state. The controller's integrators advance on what
+it computed from the measurement. Nothing extra is logged: the measurement of
+logged row ``k`` is the true row plus ``N[i, k]``, reproducible from the logged
+seed, case and disturbance.
+
+:func:`measure` is elementwise and compiles under ``numba.njit``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "NOISE_DOMAIN",
+    "Noise",
+    "draw_noise",
+    "draw_noise_batch",
+    "measure",
+    "noise_seed_sequence",
+    "stable_key",
+    "standard_draws",
+]
+
+#: First spawn key of the noise stream (keeps it apart from other seeded draws).
+NOISE_DOMAIN = "measurement-noise"
+
+
+def _std(unit: str, doc: str) -> Any:
+    return field(default=0.0, metadata={"unit": unit, "check": "nonnegative", "doc": doc})
+
+
+@dataclass(frozen=True)
+class Noise:
+    """Standard deviations of the measurement noise, per state; all zero by default (perfect measurement)."""
+
+    std_x: float = _std("m", "position x")
+    std_y: float = _std("m", "position y")
+    std_psi: float = _std("rad", "heading")
+    std_u: float = _std("m/s", "surge velocity")
+    std_v: float = _std("m/s", "sway velocity")
+    std_r: float = _std("rad/s", "yaw rate")
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                from bench.scenarios import _FieldProblem
+
+                raise _FieldProblem(f.name, value, f"a non-negative number ({f.metadata['unit']})")
+
+    @property
+    def is_zero(self) -> bool:
+        return all(getattr(self, f.name) == 0 for f in fields(self))
+
+    def stds(self) -> np.ndarray:
+        """Shape (6,), in the order of the state ``(x, y, psi, u, v, r)``."""
+        return np.array([getattr(self, f.name) for f in fields(self)], dtype=float)
+
+    def as_dict(self) -> dict[str, float]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def stable_key(name: str) -> int:
+    """A stable 63-bit integer for a name (Python's ``hash()`` is salted per process)."""
+    return int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "little") >> 1
+
+
+def noise_seed_sequence(seed: int, case: str, disturbance: str, replicate: int | None = None) -> np.random.SeedSequence:
+    """The seed sequence of one run's noise: keyed by seed, case, disturbance (and replicate), never the controller."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed: found {seed!r}, expected a non-negative integer")
+    key = (stable_key(NOISE_DOMAIN), stable_key(case), stable_key(disturbance))
+    if replicate is not None:
+        key = key + (int(replicate),)
+    return np.random.SeedSequence(int(seed), spawn_key=key)
+
+
+def standard_draws(n_samples: int, seed: int, case: str, disturbance: str, replicate: int | None = None) -> np.ndarray:
+    """Standard normal draws, shape ``(n_samples, 6)``: row ``k`` for control sample ``k``."""
+    rng = np.random.Generator(np.random.PCG64(noise_seed_sequence(seed, case, disturbance, replicate)))
+    return rng.standard_normal((int(n_samples), 6))
+
+
+def draw_noise(noise: Noise, n_samples: int, seed: int, case: str, disturbance: str,
+               replicate: int | None = None) -> np.ndarray:
+    """Noise of one run, shape ``(n_samples, 6)``, columns ``(x, y, psi, u, v, r)`` in SI units."""
+    return standard_draws(n_samples, seed, case, disturbance, replicate) * noise.stds()
+
+
+def draw_noise_batch(noise: Noise, n_samples: int, seed: int, cases: Sequence[str], disturbances: Sequence[str],
+                     replicates: Sequence[int | None] | None = None) -> np.ndarray:
+    """Noise of a batch, shape ``(B, n_samples, 6)``, C-contiguous; element ``i`` equals it drawn alone."""
+    reps = [None] * len(cases) if replicates is None else list(replicates)
+    if not (len(cases) == len(disturbances) == len(reps)):
+        raise ValueError(f"cases, disturbances, replicates: found {len(cases)}, {len(disturbances)}, {len(reps)} "
+                         "elements, expected the same number")
+    out = np.empty((len(cases), int(n_samples), 6))
+    for i, (c, d, r) in enumerate(zip(cases, disturbances, reps)):
+        out[i] = draw_noise(noise, n_samples, seed, c, d, r)
+    return out
+
+
+def measure(x, y, psi, u, v, r, n_x, n_y, n_psi, n_u, n_v, n_r):
+    """The measurement the controller sees: ``(x + n_x, ..., r + n_r)`` (elementwise)."""
+    return x + n_x, y + n_y, psi + n_psi, u + n_u, v + n_v, r + n_r

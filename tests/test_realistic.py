@@ -1,0 +1,420 @@
+"""Realistic operation and tuning (issue 7): actuators, measurement noise, parameter sets, suites,
+feasibility warnings, gain tuning and ``bench run --gains``.
+
+The harness does not apply actuators and noise yet; :func:`_reference_loop` is the
+integration recipe of :mod:`bench.actuators` and :mod:`bench.noise`, written out in
+numpy, so the closed-loop properties (the applied control never exceeds its limit,
+every controller meets the same noise) are tested now and the integrated harness can
+be compared with it later.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import fields, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench import registry
+from bench.actuators import (
+    Actuators,
+    actuator_step,
+    actuators_step,
+    saturation_fraction,
+    saturation_fraction_from_stats,
+    saturation_fractions,
+)
+from bench.cli import main
+from bench.engine import rk4_step
+from bench.feasibility import check_actuation, check_reference, reference_warnings, trim_controls
+from bench.noise import Noise, draw_noise, draw_noise_batch, measure, noise_seed_sequence
+from bench.results import metrics_table
+from bench.scenarios import (
+    ScenarioError,
+    SimSettings,
+    load_scenario,
+    load_suite,
+    reference_kernel,
+    resolve_suite,
+)
+from bench.traces import read_trace
+from plants.remus import PAPER, PARAMETER_SETS, PRESTERO2001
+
+REMUS = resolve_suite("realistic").simulation.actuators  # the remus-limits preset
+
+
+# ---------------------------------------------------------------------------
+# actuators
+# ---------------------------------------------------------------------------
+def test_ideal_actuator_applies_the_command_exactly():
+    rng = np.random.default_rng(1)
+    c = rng.normal(0, 300, 1000)
+    a = rng.normal(0, 300, 1000)
+    np.testing.assert_array_equal(actuator_step(a, c, 0.001, math.inf, math.inf, 0.0), c)
+    assert Actuators().is_ideal and not REMUS.is_ideal
+
+
+def test_applied_control_never_exceeds_the_limit_and_respects_the_rate():
+    rng = np.random.default_rng(2)
+    dt, tau_max, rate = 0.001, 4.83, 7.25
+    a = np.zeros(200)
+    prev = a
+    for k in range(3000):
+        c = rng.normal(0, 500, 200) * (k % 700 < 350)  # wild commands, then zero
+        a = actuator_step(prev, c, dt, tau_max, rate, 0.0)
+        assert np.all(np.abs(a) <= tau_max)
+        assert np.all(np.abs(a - prev) <= rate * dt * (1 + 1e-12))
+        prev = a
+    # rate-limited ramp to the saturated target, then held there
+    a, path = 0.0, []
+    for _ in range(1000):
+        a = actuator_step(a, 100.0, dt, tau_max, rate, 0.0)
+        path.append(a)
+    path = np.array(path)
+    n_ramp = math.ceil(tau_max / (rate * dt))
+    np.testing.assert_allclose(path[: n_ramp - 1], rate * dt * np.arange(1, n_ramp), rtol=1e-12)
+    assert np.all(path[n_ramp:] == tau_max)
+
+
+@pytest.mark.parametrize("T", [0.05, 1.0])
+def test_lag_matches_the_analytic_first_order_response(T):
+    dt, c = 0.001, 10.0
+    a, out = 0.0, []
+    for _ in range(3000):
+        a = actuator_step(a, c, dt, math.inf, math.inf, T)
+        out.append(a)
+    t = dt * np.arange(1, 3001)
+    np.testing.assert_allclose(out, c * (1 - np.exp(-t / T)), rtol=1e-11, atol=1e-12)
+
+
+def test_saturation_comes_before_the_lag():
+    # the lag tends to the saturated command, never above it
+    a = 0.0
+    for _ in range(20000):
+        a = actuator_step(a, 50.0, 0.001, 22.0, math.inf, 1.0)
+    assert a <= 22.0 and a == pytest.approx(22.0, rel=1e-6)
+
+
+def test_actuator_and_noise_kernels_compile_with_numba():
+    numba = pytest.importorskip("numba")
+    from bench.engine import jit_function
+
+    one = numba.njit(actuator_step)
+    assert one(0.3, 50.0, 0.001, *REMUS.coefficients()[[0, 2, 4]]) == actuator_step(0.3, 50.0, 0.001,
+                                                                                    *REMUS.coefficients()[[0, 2, 4]])
+    step = jit_function(actuators_step)
+    meas = numba.njit(measure)
+    args = (0.3, -0.2, 50.0, -9.0, 0.001, *REMUS.coefficients())
+    assert step(*args) == actuators_step(*args)
+    assert step(0.0, 0.0, 1.0, 1.0, 0.001, *Actuators().coefficients()) == (1.0, 1.0)  # lag 0: no division by 0
+    assert meas(*range(12)) == measure(*range(12))
+
+
+def test_saturation_fraction_is_time_weighted_and_from_stats():
+    t = np.arange(11) * 0.1  # 1 s, 10 intervals
+    cmd = np.array([0, 30, 30, 0, -30, 0, 0, 0, 0, 0, 30.0])  # the last row holds no interval
+    assert saturation_fraction(t, cmd, 22.0) == pytest.approx(0.3)
+    assert saturation_fraction(t, cmd, math.inf) == 0.0
+    trace = {"t": t, "tau_u_cmd": cmd, "tau_u": np.clip(cmd, -22, 22), "tau_r": np.zeros(11)}
+    fr = saturation_fractions(trace, REMUS.as_dict())
+    assert fr == {"sat_frac_u": pytest.approx(0.3), "sat_frac_r": 0.0}
+    assert saturation_fraction_from_stats(3, 1.0, 0.1) == pytest.approx(0.3)
+
+
+# ---------------------------------------------------------------------------
+# measurement noise
+# ---------------------------------------------------------------------------
+NOISE = resolve_suite("realistic").simulation.noise
+
+
+def test_noise_is_deterministic_for_a_seed_and_keyed_by_seed_case_disturbance():
+    a = draw_noise(NOISE, 601, 0, "line", "none")
+    b = draw_noise(NOISE, 601, 0, "line", "none")
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (601, 6)
+    for other in (draw_noise(NOISE, 601, 1, "line", "none"), draw_noise(NOISE, 601, 0, "circle", "none"),
+                  draw_noise(NOISE, 601, 0, "line", "pulse")):
+        assert not np.allclose(a, other)
+    # row k is control sample k: a shorter run sees the first rows of a longer one
+    np.testing.assert_array_equal(draw_noise(NOISE, 40, 0, "line", "none"), a[:40])
+    # one realisation, scaled by the standard deviations; no draw where std = 0
+    z = draw_noise(Noise(1, 1, 1, 1, 1, 1), 601, 0, "line", "none")
+    np.testing.assert_allclose(a, z * NOISE.stds(), rtol=0, atol=0)
+    assert not np.any(draw_noise(Noise(), 601, 0, "line", "none"))
+    # a batch element equals it drawn alone, whatever the batch
+    batch = draw_noise_batch(NOISE, 601, 0, ["circle", "line"], ["pulse", "none"])
+    np.testing.assert_array_equal(batch[1], a)
+    # the standard deviations are the configured ones
+    big = draw_noise(NOISE, 20000, 3, "line", "none")
+    np.testing.assert_allclose(big.std(axis=0), NOISE.stds(), rtol=0.03)
+    assert noise_seed_sequence(0, "line", "none").spawn_key == noise_seed_sequence(0, "line", "none", None).spawn_key
+    assert len(noise_seed_sequence(0, "line", "none").spawn_key) == 3  # (domain, case, disturbance): no controller
+
+
+# ---------------------------------------------------------------------------
+# the integration recipe, as a reference loop (numpy)
+# ---------------------------------------------------------------------------
+def _reference_loop(ctrl, case, dist, params, settings: SimSettings, duration: float):
+    """One run with actuators and noise exactly as bench/actuators.py and bench/noise.py specify."""
+    A = settings.actuators.coefficients()
+    Tc, dt, m = settings.control_period, settings.dt, settings.substeps
+    n = int(round(duration / Tc))
+    N = draw_noise(settings.noise, n + 1, settings.seed, case.id, dist.id)
+    R, D, P = case.coefficients()[:, None], dist.coefficients()[:, None], params.coefficients()
+    P = np.asarray(P)[:, None]
+    ctrl.design(R)
+    z = ctrl.reset(1)
+    x = np.array(case.initial_state, float)[:, None]
+    a = np.zeros(2)
+    log = {"cmd": [], "logged_applied": [], "applied": [], "noise": [], "seen_noise": []}
+    for k in range(n + 1):
+        t = k * Tc
+        ref = np.array(reference_kernel(t, *R))
+        y = np.array(measure(*x, *N[k][:, None]))
+        log["noise"].append(N[k])
+        log["seen_noise"].append((y - x)[:, 0])
+        out = ctrl.compute(t, y, ref, z)
+        c = out.tau[:, 0]
+        a1 = np.array(actuators_step(a[0], a[1], c[0], c[1], dt, *A))
+        log["cmd"].append(c)
+        log["logged_applied"].append(a1)
+        if k == n:
+            break
+        for j in range(m):
+            a = a1 if j == 0 else np.array(actuators_step(a[0], a[1], c[0], c[1], dt, *A))
+            log["applied"].append(a)
+            x = rk4_step(x, t + j * dt, dt, a[:, None], P, D)
+        z = z + Tc * out.z_dot
+    return {k: np.array(v) for k, v in log.items()}
+
+
+@pytest.fixture(scope="module")
+def realistic_settings():
+    return replace(resolve_suite("realistic").simulation, duration=None)
+
+
+def test_closed_loop_applied_control_within_limits_and_commanded_logged(realistic_settings):
+    s = realistic_settings
+    ctrl = registry.controllers.get("smc")(model=PAPER)
+    log = _reference_loop(ctrl, registry.cases.get("line"), registry.disturbances.get("none"), PRESTERO2001, s, 1.0)
+    act = s.actuators
+    assert np.all(np.abs(log["applied"][:, 0]) <= act.tau_u_max)
+    assert np.all(np.abs(log["applied"][:, 1]) <= act.tau_r_max)
+    dr = np.abs(np.diff(np.concatenate([[[0.0, 0.0]], log["applied"]]), axis=0))[:, 1]
+    assert np.all(dr <= act.tau_r_rate_max * s.dt * (1 + 1e-12))
+    # the paper's law asks for far more than the fins give: it saturates
+    t = np.arange(len(log["cmd"])) * s.control_period
+    assert np.nanmax(np.abs(log["cmd"][:, 1])) > 10 * act.tau_r_max
+    assert saturation_fraction(t, log["cmd"][:, 1], act.tau_r_max) > 0.5
+
+
+def test_every_controller_meets_the_same_noise(realistic_settings):
+    s = replace(realistic_settings, actuators=Actuators())
+    case, none = registry.cases.get("offset-line"), registry.disturbances.get("none")
+    logs = [_reference_loop(registry.controllers.get(name)(model=PAPER), case, none, PRESTERO2001, s, 1.0)
+            for name in ("smc", "lqr")]
+    np.testing.assert_array_equal(logs[0]["noise"], logs[1]["noise"])  # the same draws, bit for bit
+    for log in logs:  # and what each controller saw is its true state plus those draws
+        np.testing.assert_allclose(log["seen_noise"], log["noise"], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(logs[0]["noise"], draw_noise(s.noise, 21, s.seed, case.id, none.id))
+    assert np.any(logs[0]["noise"] != 0)
+    assert not np.allclose(logs[0]["cmd"], logs[1]["cmd"])  # different laws, different commands
+
+
+# ---------------------------------------------------------------------------
+# parameter sets and the realistic suite's plant / model
+# ---------------------------------------------------------------------------
+def test_prestero2001_differs_from_paper_only_in_N_rdot():
+    diff = {f.name for f in fields(PAPER)
+            if f.name != "name" and getattr(PAPER, f.name) != getattr(PRESTERO2001, f.name)}
+    assert diff == {"N_rdot"}
+    assert (PAPER.N_rdot, PRESTERO2001.N_rdot) == (-35.5, -4.88)
+    assert set(PARAMETER_SETS) >= {"paper", "prestero2001"}
+
+
+def test_realistic_suite_runs_on_prestero2001_with_controllers_on_paper(tmp_path, capsys):
+    out = tmp_path / "runs"
+    code = main(["run", "--suite", "realistic", "--controller", "lqr", "--case", "line", "--disturbance", "none",
+                 "--duration", "0.5", "--out", str(out), "--no-recordings", "--no-report", "-q"])
+    assert code == 0
+    _, meta = read_trace(out / "lqr" / "line" / "none" / "trace.parquet")
+    cfg = meta["config"]
+    assert cfg["plant"]["name"] == "prestero2001" and cfg["plant"]["N_rdot"] == -4.88
+    assert cfg["controller"]["model"]["name"] == "paper" and cfg["controller"]["model"]["N_rdot"] == -35.5
+    s = cfg["settings"]
+    assert (s["control_period"], s["log_rate"], s["dt"]) == (0.05, 20.0, 0.001)
+    assert s["actuators"]["name"] == "remus-limits" and s["actuators"]["tau_r_max"] == 4.83
+    assert s["actuators"]["tau_u_rate_max"] is None  # inf is logged as no limit
+    assert s["noise"]["std_x"] == 0.1
+    json.dumps(s, allow_nan=False)  # strict JSON
+    from bench import harness
+
+    if "actuators" not in getattr(harness, "FEATURES", ()):  # until the harness integration lands, it says so
+        assert any("[actuators] not applied" in w for w in cfg["warnings"])
+        assert "[actuators] not applied" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------
+# suites and the [actuators] / [noise] tables
+# ---------------------------------------------------------------------------
+def test_suites_parse_and_all_is_the_paper_suite():
+    import argparse
+
+    from bench.cmd_run import add_arguments, plan_runs
+
+    paper, realistic = resolve_suite("paper"), resolve_suite("realistic")
+    assert paper.simulation == SimSettings() and paper.claims == "all" and paper.out == "datasets/runs"
+    assert (realistic.params, realistic.model, realistic.claims) == ("prestero2001", "paper", ())
+    assert (realistic.out, realistic.reports_dir) == ("datasets/runs-realistic", "reports/realistic")
+    assert realistic.simulation.control_period == 0.05 and not realistic.simulation.noise.is_zero
+
+    def plan(*argv):
+        p = argparse.ArgumentParser()
+        add_arguments(p)
+        return plan_runs(p.parse_args(list(argv)))
+
+    a, b = plan("--all"), plan("--suite", "paper")
+    assert tuple(a)[1:] == tuple(b)[1:] and [c.name for c in a.controllers] == [c.name for c in b.controllers]
+    assert len(a.controllers) * len(a.cases) * len(a.disturbances) == 48
+    assert (a.out, a.reports_dir) == (Path("datasets/runs"), Path("reports"))
+    r = plan("--suite", "realistic")
+    assert (r.out, r.reports_dir, r.params.name, r.model.name) == (
+        Path("datasets/runs-realistic"), Path("reports/realistic"), "prestero2001", "paper")
+
+
+def test_unknown_suite_and_bad_suite_file(tmp_path, capsys):
+    assert main(["run", "--suite", "realistc", "--out", str(tmp_path / "o")]) == 2
+    assert "unknown suite 'realistc'; did you mean 'realistic'?" in capsys.readouterr().err
+    bad = tmp_path / "s.toml"
+    bad.write_text("id = 's'\nclaim = []\n")
+    assert main(["run", "--suite", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "unknown key 'claim'" in err and str(bad) in err
+    bad.write_text("id = 's'\nclaims = ['no-such-claim']\n")
+    assert main(["run", "--suite", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "field 'claims': found 'no-such-claim', expected a claim id" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+BAD_TABLES = [
+    ("[actuators]\ntau_max = 3.0\n", r"unknown key 'actuators.tau_max', expected one of: .*tau_r_max"),
+    ("[actuators]\ntau_r_max = -3.0\n", r"field 'actuators.tau_r_max': found -3.0, expected a positive number or inf"),
+    ("[actuators]\ntau_r_max = nan\n", r"field 'actuators.tau_r_max': found nan, expected a positive number or inf"),
+    ("[actuators]\nlag_u = inf\n", r"field 'actuators.lag_u': found inf, expected a finite number \(s\)"),
+    ("actuators = 'remus-limit'\n", r"field 'actuators': found 'remus-limit', expected .*did you mean 'remus-limits'"),
+    ("[noise]\nstd_q = 0.1\n", r"unknown key 'noise.std_q', expected one of: std_psi"),
+    ("[noise]\nstd_x = -0.1\n", r"field 'noise.std_x': found -0.1, expected a non-negative number \(m\)"),
+    ("[simulation]\nactuators = 'remus-limits'\n", r"unknown key 'simulation.actuators'"),
+]
+
+
+@pytest.mark.parametrize("text, message", BAD_TABLES)
+def test_bad_actuators_and_noise_tables_are_one_line_exit_2(tmp_path, capsys, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    out = tmp_path / "runs"
+    assert main(["run", "--case", "line", "--scenario", str(path), "--out", str(out), "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"bench: error: {path}: ")
+    assert re.search(message, err), err
+    assert not out.exists()
+
+
+def test_scenario_actuators_preset_inline_and_inf(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text("actuators = 'remus-limits'\n[noise]\nstd_psi = 0.01\n")
+    sc = load_scenario(path)
+    assert sc.simulation.actuators == REMUS and sc.simulation.noise == Noise(std_psi=0.01)
+    path.write_text("[actuators]\ntau_u_max = 30.0\ntau_r_max = inf\nlag_r = 0.2\n")
+    act = load_scenario(path).simulation.actuators
+    assert (act.tau_u_max, act.tau_r_max, act.lag_r, act.tau_u_rate_max) == (30.0, math.inf, 0.2, math.inf)
+    assert SimSettings().as_dict()["actuators"]["tau_u_max"] is None
+    with pytest.raises(ScenarioError, match="tau_u_max"):
+        Actuators(tau_u_max=0.0)
+    suite_file = Path(__file__).parents[1] / "datasets" / "suites" / "realistic.toml"
+    assert load_suite(suite_file).simulation.actuators == REMUS
+
+
+# ---------------------------------------------------------------------------
+# reference feasibility
+# ---------------------------------------------------------------------------
+def test_feasibility_warns_on_the_circle_radius_and_the_trim_effort():
+    circle, line, offset = (registry.cases.get(c) for c in ("circle", "line", "offset-line"))
+    w = check_reference(circle)
+    assert any(re.search(r"turning radius 1 m < min_turn_radius 2 m", x) for x in w), w
+    assert check_reference(line) == [] and check_reference(offset) == []
+    _, tau_u, tau_r = trim_controls(line, PRESTERO2001)
+    np.testing.assert_allclose(tau_u, -PRESTERO2001.X_u * math.sqrt(2), rtol=1e-12)
+    np.testing.assert_allclose(tau_r, 0.0, atol=1e-12)
+    act = check_actuation(circle, REMUS, PRESTERO2001)
+    assert len(act) == 2 and "steady tau_u up to 36.5 N" in act[0] and "steady tau_r up to 6.74 N m" in act[1]
+    assert check_actuation(circle, Actuators(), PRESTERO2001) == []
+    assert reference_warnings(line, 30.0, PRESTERO2001, REMUS) == []
+
+
+def test_run_prints_and_stores_feasibility_warnings(tmp_path, capsys):
+    out = tmp_path / "runs"
+    assert main(["run", "--case", "circle", "--case", "line", "--duration", "0.5", "--out", str(out),
+                 "--no-recordings", "-q"]) == 0
+    assert "warning: case 'circle': turning radius 1 m < min_turn_radius 2 m" in capsys.readouterr().err
+    import pandas as pd
+
+    df = pd.read_csv(out / "metrics.csv", keep_default_na=False).set_index("case")
+    assert "turning radius 1 m" in df.loc["circle", "warnings"]
+    assert df.loc["line", "warnings"] == ""
+    # a summary without warnings gives an empty string
+    t = np.linspace(0, 1, 11)
+    trace = {k: np.zeros(11) for k in ("x", "y", "psi", "u", "v", "r", "tau_u", "tau_r", "x_d", "y_d")} | {"t": t}
+    summary = {"controller": "c", "case": "k", "disturbance": "d", "status": "ok", "message": "", "t_end": 1.0,
+               "control_stats": {}, "config": {"settings": {"duration": 1.0}}}
+    assert metrics_table([(trace, summary)])["warnings"].tolist() == [""]
+
+
+# ---------------------------------------------------------------------------
+# tuning, and `bench run --gains`
+# ---------------------------------------------------------------------------
+def test_tune_improves_the_cost_on_held_out_disturbances_and_writes_a_gains_file(tmp_path, capsys):
+    from bench.tune import load_gains
+
+    gains = tmp_path / "smc.toml"
+    code = main(["tune", "--controller", "smc", "--case", "offset-line", "--duration", "8", "--max-evals", "25",
+                 "--out", str(gains), "-q"])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "held out" in printed
+    import tomllib
+
+    info = tomllib.loads(gains.read_text())["tune"]
+    assert info["evaluations"] <= 25
+    assert info["cost_after"] < info["cost_before"]
+    assert info["held_out_cost_after"] < info["held_out_cost_before"]
+    assert set(info["held_out"]).isdisjoint(info["disturbances"])
+    assert gains.with_suffix(".md").is_file()
+    name, values = load_gains(gains)
+    assert name == "smc" and values["k_x"] != 0.5
+
+    out = tmp_path / "runs"
+    assert main(["run", "--case", "offset-line", "--gains", str(gains), "--duration", "0.5", "--out", str(out),
+                 "--no-recordings", "-q"]) == 0
+    _, meta = read_trace(out / "smc" / "offset-line" / "none" / "trace.parquet")
+    assert meta["config"]["controller"]["gains"] == values
+
+
+def test_gains_file_errors_are_one_line_exit_2(tmp_path, capsys):
+    bad = tmp_path / "g.toml"
+    bad.write_text("controller = 'smc'\n[gains]\nk_z = 1.0\n")
+    out = tmp_path / "runs"
+    assert main(["run", "--case", "line", "--gains", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert f"gains file {bad}: unknown gain 'k_z' for controller 'smc', expected one of: l_x" in err
+    bad.write_text("controller = 'smc'\ncolour = 1\n")
+    assert main(["run", "--case", "line", "--gains", str(bad), "--out", str(out)]) == 2
+    assert "unknown key 'colour'" in capsys.readouterr().err
+    assert main(["tune", "--case", "line", "--disturbance", "none", "--held-out", "none"]) == 2
+    assert "also tuned on" in capsys.readouterr().err
+    assert not out.exists()
