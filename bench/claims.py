@@ -25,7 +25,7 @@ import numpy as np
 from bench.metrics import first_time_within, position_error
 from bench.results import load_runs
 
-__all__ = ["CLAIMS", "Claim", "ClaimResult", "add_arguments", "evaluate_claims", "format_claims", "run"]
+__all__ = ["CLAIMS", "Claim", "ClaimResult", "add_arguments", "evaluate_claims", "format_claims", "judge_claims", "run"]
 
 DISTURBANCES = ("none", "constant", "sinusoidal", "pulse")
 SS_WINDOW = 10.0  # s: steady state is the last 10 s of a run
@@ -158,8 +158,25 @@ def _judge(claim: Claim, values: list[float]) -> tuple[float, bool]:
     return v, lo <= v <= hi
 
 
-def evaluate_claims(runs_dir: str | Path, claims: tuple[Claim, ...] = CLAIMS) -> list[ClaimResult]:
-    runs = {(s["controller"], s["case"], s["disturbance"]): (tr, s) for tr, s in load_runs(runs_dir)}
+def applicable_claims(summaries, claims: tuple[Claim, ...] = CLAIMS) -> tuple[Claim, ...]:
+    """The claims the runs' suite declares (``config.suite.claims``); all of them for runs of no suite."""
+    declared = [s["config"]["suite"]["claims"] for s in summaries if "suite" in s.get("config", {})]
+    if not declared:
+        return claims
+    ids = {cid for ids in declared for cid in ids}
+    return tuple(c for c in claims if c.id in ids)
+
+
+def evaluate_claims(runs_dir: str | Path, claims: tuple[Claim, ...] | None = None) -> list[ClaimResult]:
+    """Judge ``claims`` (default: those that apply to the folder's suite) on a results folder."""
+    return judge_claims(load_runs(runs_dir), claims)
+
+
+def judge_claims(loaded, claims: tuple[Claim, ...] | None = None) -> list[ClaimResult]:
+    """:func:`evaluate_claims` on runs already loaded, ``[(trace, summary), ...]``."""
+    runs = {(s["controller"], s["case"], s["disturbance"]): (tr, s) for tr, s in loaded}
+    if claims is None:
+        claims = applicable_claims([s for _, s in loaded])
     out = []
     for claim in claims:
         keys = [(claim.controller, c, d) for c in claim.cases for d in claim.disturbances]
@@ -214,6 +231,9 @@ def run(args: argparse.Namespace) -> int:
 
         raise InputError(f"argument 'dir': found '{args.dir}', expected a results folder (run `bench run --all`)")
     results = evaluate_claims(args.dir)
+    if not results:
+        print(f"no claim of the paper applies to the runs in {args.dir} (their suite declares none)")
+        return 0
     print(format_claims(results))
     n = sum(r.passed for r in results)
     print(f"{n}/{len(results)} claims hold")

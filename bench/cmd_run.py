@@ -305,7 +305,11 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     results = run_plan(controllers, cases, disturbances, params, settings, progress=not args.quiet,
                        model=plan.model, gains=plan.gains, warnings=plan.warnings)
-    _write(results, controllers, args.out, recordings=not args.no_recordings, argv=list(sys.argv), started=started)
+    if plan.suite is not None:  # which claims apply travels with every run (bench check, the report)
+        for r in results:
+            r.config["suite"] = {"id": plan.suite.id, "claims": list(plan.suite.claim_ids())}
+    _write(results, controllers, args.out, recordings=not args.no_recordings,
+           argv=getattr(args, "argv", None) or list(sys.argv), started=started)
     if plan.matrix and not args.no_report:
         from bench.report import write_report
 
@@ -316,8 +320,6 @@ def run(args: argparse.Namespace) -> int:
         claims, sid = plan.suite.claim_ids(), plan.suite.id
         if not claims:
             print(f"suite '{sid}': none of the paper's claims applies (see {plan.suite.source}); nothing to check")
-        elif plan.suite.claims == "all":
-            print(f"suite '{sid}': check the paper's claims with `bench check {args.out}`")
         else:
-            print(f"suite '{sid}': the claims {', '.join(claims)} apply (`bench check {args.out}` checks every claim)")
+            print(f"suite '{sid}': {len(claims)} of the paper's claims apply; check them with `bench check {args.out}`")
     return 0

@@ -70,7 +70,7 @@ def write_report(runs_dir: str | Path, reports_dir: str | Path, workers: int | N
     ``workers`` processes); a copy of the results folder's ``manifest.json`` when
     there is one; and the page ``README.md`` (:mod:`bench.report_page`) linking them.
     """
-    from bench.claims import evaluate_claims
+    from bench.claims import judge_claims
     from bench.figures import write_figures
     from bench.report_page import copy_manifest, readme_markdown
 
@@ -89,7 +89,7 @@ def write_report(runs_dir: str | Path, reports_dir: str | Path, workers: int | N
         written.append(manifest)
     page = reports_dir / "README.md"
     atomic_write_text(page, readme_markdown(runs_dir, reports_dir, [s for _, s in runs], df,
-                                            evaluate_claims(runs_dir), figures["cells"], manifest,
+                                            judge_claims(runs), figures["cells"], manifest,
                                             figures["summary"]))
     written.append(page)
     return written

@@ -186,6 +186,10 @@ def _what_was_run(info: Mapping[str, Any], runs_dir: Path, page_dir: Path, manif
 
 
 def _claims(claims: Sequence[ClaimResult], page_dir: Path) -> list[str]:
+    if not claims:
+        return ["## The paper's claims (`bench check`)", "",
+                "None of the paper's claims applies to these runs: their suite declares none (each of the paper's "
+                "thresholds is a statement about its ideal simulation). Read the comparison in the metrics below.", ""]
     n = sum(r.passed for r in claims)
     source = Path(__file__).resolve().parent / "claims.py"
     link = _rel_link(source, page_dir)
