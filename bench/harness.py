@@ -1,11 +1,19 @@
-"""The harness: the only place where time advances.
+"""The harness: how runs are set up, advanced and reported.
 
-A batch of ``B`` runs advances in lockstep: one controller; per element a case
-(reference and initial state), a disturbance and a plant parameter set. Each
-control period ``T_c`` the controller is sampled on the state, its output is
-held (zero-order hold) over ``T_c / dt`` fixed RK4 steps of the plant, and the
-controller's integrators advance by ``T_c z_dot`` (forward Euler on the control
-grid). The trace is logged every ``1/log_rate`` s into preallocated arrays.
+A batch of ``B`` runs advances in lockstep semantics: one controller; per
+element a case (reference and initial state), a disturbance and a plant
+parameter set. Each control period ``T_c`` the controller is sampled on the
+state, its output is held (zero-order hold) over ``T_c / dt`` fixed RK4 steps
+of the plant, and the controller's integrators advance by ``T_c z_dot``
+(forward Euler on the control grid). The trace is logged every
+``1/log_rate`` s into preallocated arrays.
+
+Time advances in exactly one module, :mod:`bench.engine`, which holds the two
+implementations of that loop: the numpy loop (any controller; the reference
+and fallback) and the numba-compiled loop (controllers with an elementwise
+``kernel``; ~1000x faster for one run). ``engine="auto"`` (default, or
+``$AUV_BENCH_ENGINE``) picks the compiled loop when the controller has a
+kernel, else numpy; both give the same results to rounding.
 
 A run ends early, as a *result* and never an exception, when
 
@@ -16,22 +24,30 @@ A run ends early, as a *result* and never an exception, when
 * ``error``: the controller raised; the message carries the exception.
 
 The row at the stopping time is logged, then the run is frozen.
+
+Control-grid statistics (``RunResult.control_stats``), over the control steps
+that advanced the run, ``k = 0 .. K - 1``: ``tv_tau_* = sum |tau[k] -
+tau[k-1]|``, ``peak_tau_* = max |tau[k]|``, ``effort_* = sum tau[k]^2 T_c``,
+``impulse_* = sum |tau[k]| T_c``.
 """
 
 from __future__ import annotations
 
-import math
+import os
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
 
+from bench import engine as _engine
 from bench.control import Controller
-from bench.scenarios import Case, Disturbance, SimSettings, disturbance_kernel, reference_kernel
-from plants.remus import PAPER, STATE_NAMES, RemusParams, remus_rhs
+from bench.engine import BatchInput, rk4_step
+from bench.scenarios import Case, Disturbance, SimSettings
+from plants.remus import PAPER, STATE_NAMES, RemusParams
 
-__all__ = ["RunResult", "TRACE_COLUMNS", "rk4_step", "simulate", "simulate_batch"]
+__all__ = ["ENGINES", "RunResult", "TRACE_COLUMNS", "resolve_engine", "rk4_step", "simulate", "simulate_batch"]
 
 #: Columns every trace has (SI units), before the controller's own signals.
 TRACE_COLUMNS = ("t", *STATE_NAMES, "tau_u", "tau_r", "x_d", "y_d", "d_1", "d_2")
@@ -40,6 +56,7 @@ TRACE_UNITS = {
     "tau_u": "N", "tau_r": "N m", "x_d": "m", "y_d": "m", "d_1": "m/s^2", "d_2": "rad/s^2",
 }
 STATUSES = ("ok", "diverged", "singular", "error")
+ENGINES = ("auto", "numpy", "numba")
 
 
 @dataclass
@@ -52,33 +69,59 @@ class RunResult:
     status: str  #: ok | diverged | singular | error
     message: str
     t_end: float  #: time the run stopped (s)
-    trace: dict[str, np.ndarray]  #: column -> (n,) samples up to t_end
+    trace: dict[str, np.ndarray]  #: column -> (n,) samples up to t_end; empty with ``keep_trace=False``
     control_stats: dict[str, float]  #: statistics on the control grid (see metrics)
     config: dict[str, Any] = field(default_factory=dict)
     wall_time: float = 0.0  #: seconds spent simulating the batch this run was in
+    metrics: dict[str, float] | None = None  #: online run_metrics columns, with ``metrics=True``
+    final: dict[str, float] = field(default_factory=dict)  #: the row of the last control step evaluated
+    engine: str = ""  #: the loop that ran it: numpy | numba
 
 
-def rk4_step(x, t, dt, tau, P, D):
-    """One classical RK4 step of eqs (1), (2), (36) for a batch; ``tau`` held.
-
-    ``x`` (6, B), ``tau`` (2, B), ``P`` plant coefficients (9, B), ``D``
-    disturbance coefficients (16, B). Returns a new array.
-    """
-
-    def f(tt, xx):
-        d_1, d_2 = disturbance_kernel(tt, D)
-        return np.array(remus_rhs(xx[2], xx[3], xx[4], xx[5], tau[0], tau[1], d_1, d_2, *P))
-
-    k1 = f(t, x)
-    k2 = f(t + 0.5 * dt, x + (0.5 * dt) * k1)
-    k3 = f(t + 0.5 * dt, x + (0.5 * dt) * k2)
-    k4 = f(t + dt, x + dt * k3)
-    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
-def _column(values, batch: int) -> np.ndarray:
+def _column(values) -> np.ndarray:
     """``(n, B)`` coefficient array from per-element vectors."""
     return np.ascontiguousarray(np.stack([np.asarray(v, dtype=float) for v in values], axis=1))
+
+
+def resolve_engine(controller: Controller, engine: str | None = "auto") -> str:
+    """``numpy`` or ``numba`` for ``controller``.
+
+    ``auto`` takes numba when the controller has a kernel, unless
+    ``$AUV_BENCH_ENGINE=numpy`` (a preference: ``numba`` there still runs a
+    compute-only controller on numpy); an explicit ``numba`` requires a kernel.
+    """
+    engine = engine or "auto"
+    if engine not in ENGINES:
+        raise ValueError(f"engine: found {engine!r}, expected one of: {', '.join(ENGINES)}")
+    has_kernel = getattr(type(controller), "kernel", None) is not None
+    if engine == "auto":
+        preference = os.environ.get("AUV_BENCH_ENGINE", "auto") or "auto"
+        if preference not in ENGINES:
+            raise ValueError(f"$AUV_BENCH_ENGINE: found {preference!r}, expected one of: {', '.join(ENGINES)}")
+        if preference == "numpy":
+            return "numpy"
+        return "numba" if has_kernel and _engine.numba_available() else "numpy"
+    if engine == "numba" and not has_kernel:
+        raise ValueError(f"engine 'numba': controller '{controller.name}' defines no kernel (compute() only)")
+    return engine
+
+
+def _run(controller: Controller, inp: BatchInput, engine: str, threads: int | None, strict: bool):
+    if engine == "numpy":
+        return _engine.run_numpy(controller, inp)
+    from numba.core.errors import NumbaError
+
+    try:
+        return _engine.run_numba(controller, inp, threads)
+    except NumbaError as exc:  # the kernel does not compile
+        if strict:
+            raise
+        warnings.warn(f"{controller.name}: kernel does not compile with numba ({type(exc).__name__}: "
+                      f"{str(exc).splitlines()[0]}); running on the numpy engine", RuntimeWarning, stacklevel=3)
+    except _engine.KernelRuntimeError as exc:  # the compiled law raised: the numpy loop records it as a result
+        warnings.warn(f"{controller.name}: compiled loop raised {type(exc).__name__}: {exc}; "
+                      "re-running the batch on the numpy engine", RuntimeWarning, stacklevel=3)
+    return _engine.run_numpy(controller, inp)
 
 
 def simulate_batch(
@@ -88,12 +131,42 @@ def simulate_batch(
     params: Sequence[RemusParams] | RemusParams = PAPER,
     settings: SimSettings = SimSettings(),
     initial_states: np.ndarray | None = None,
+    *,
+    engine: str = "auto",
+    threads: int | None = None,
+    keep_trace: bool = True,
+    metrics: bool = False,
+    band: float = 0.05,
+    ss_window: float = 10.0,
 ) -> list[RunResult]:
-    """Simulate ``B = len(cases)`` runs in lockstep and return one result each.
+    """Simulate ``B = len(cases)`` runs and return one result each.
 
-    ``disturbances`` and ``params`` are per element (or ``params`` one set for
-    all). ``initial_states`` (6, B) overrides the cases' initial states. All
-    elements share one duration (the settings', else the first case's).
+    Parameters
+    ----------
+    controller : Controller
+        The law; :meth:`~bench.control.Controller.design` is called with the
+        batch's reference coefficients, then :meth:`~bench.control.Controller.reset`.
+    cases, disturbances : sequences of length B
+        Per element.
+    params : RemusParams or sequence of B of them
+        The plant each element runs on (the controller keeps its own nominal model).
+    settings : SimSettings
+        Steps, log rate, duration (the settings', else the first case's: all
+        elements share one duration) and error bound.
+    initial_states : array_like (6, B), optional
+        Overrides the cases' initial states.
+    engine : {"auto", "numpy", "numba"}
+        The loop (see the module docstring and :func:`resolve_engine`).
+    threads : int, optional
+        Threads of the compiled loop (default: numba's, all cores); 1 runs the
+        batch on the calling thread.
+    keep_trace : bool
+        Keep the logged trace (``False``: ``RunResult.trace`` is empty and
+        memory does not grow with the duration).
+    metrics, band, ss_window
+        With ``metrics=True`` each result's ``metrics`` holds the columns of
+        :func:`bench.metrics.run_metrics` (``band`` m, ``ss_window`` s),
+        accumulated online on the logged samples.
     """
     B = len(cases)
     if len(disturbances) != B:
@@ -101,124 +174,70 @@ def simulate_batch(
     plist = [params] * B if isinstance(params, RemusParams) else list(params)
     if len(plist) != B:
         raise ValueError(f"params: found {len(plist)} elements, expected {B}")
+    if B == 0:
+        return []
     duration = settings.duration if settings.duration is not None else cases[0].duration
     Tc, dt, m = settings.control_period, settings.dt, settings.substeps
     n_ctrl = int(round(duration / Tc))
     if abs(n_ctrl * Tc - duration) > 1e-9 * max(duration, 1.0):
         raise ValueError(f"duration: found {duration!r}, expected a multiple of control_period = {Tc!r} s")
-    log_every = settings.log_every
-    n_log = n_ctrl // log_every + 1
+    which = resolve_engine(controller, engine)
 
-    R = _column([c.coefficients() for c in cases], B)
-    D = _column([d.coefficients() for d in disturbances], B)
-    P = _column([p.coefficients() for p in plist], B)
-    x = _column([c.initial_state for c in cases], B) if initial_states is None else np.array(initial_states, float)
-    x0 = x.copy()
+    R = _column([c.coefficients() for c in cases])
+    D = _column([d.coefficients() for d in disturbances])
+    P = _column([p.coefficients() for p in plist])
+    if initial_states is None:
+        x0 = _column([c.initial_state for c in cases])
+    else:
+        x0 = np.array(initial_states, dtype=float).reshape(6, B)
     controller.design(R)
-    z = controller.reset(B)
-
+    z0 = np.asarray(controller.reset(B), dtype=float).reshape(len(controller.state_names), B)
     sig_names = tuple(controller.signal_names)
-    columns = TRACE_COLUMNS + sig_names
-    trace = np.full((len(columns), n_log, B), np.nan)
-    n_rows = np.zeros(B, dtype=int)  # logged rows per element
-    status = np.array(["ok"] * B, dtype=object)
-    message = [""] * B
-    t_end = np.full(B, duration)
-    active = np.ones(B, dtype=bool)
-    # control-grid statistics
-    tv = np.zeros((2, B))
-    peak = np.zeros((2, B))
-    sq = np.zeros((2, B))
-    absint = np.zeros((2, B))
-    tau_prev = None
+    inp = BatchInput(R=R, D=D, P=P, X0=x0, Z0=z0, n_ctrl=n_ctrl, Tc=Tc, dt=dt, m=m,
+                     log_every=settings.log_every, error_bound=settings.error_bound, duration=duration,
+                     n_signals=len(sig_names), keep_trace=keep_trace,
+                     metrics=(float(band), float(ss_window)) if metrics else None)
 
     t0 = time.perf_counter()
-    for k in range(n_ctrl + 1):
-        t = k * Tc
-        ref = np.array(reference_kernel(t, *R))
-        try:
-            out = controller.compute(t, x, ref, z)
-        except Exception as exc:  # a law that raises is a result, not a crash
-            for i in np.flatnonzero(active):
-                status[i], message[i], t_end[i] = "error", f"{type(exc).__name__}: {exc} at t = {t:.3f} s", t
-            active[:] = False
-            break
-        tau = out.tau
-        # end-of-run conditions, checked on the sampled state
-        err = np.hypot(x[0] - ref[0], x[1] - ref[1])
-        singular = out.singular if out.singular is not None else np.zeros(B, dtype=bool)
-        finite = np.all(np.isfinite(x), axis=0) & (np.all(np.isfinite(tau), axis=0) | singular)
-        stop = np.zeros(B, dtype=bool)
-        if np.any(singular & active):
-            for i in np.flatnonzero(singular & active):
-                status[i], message[i], t_end[i] = "singular", controller.singular_message(t, out.signals, i), t
-            stop |= singular & active
-        bad = active & ~stop & (~finite | ~(err <= settings.error_bound))
-        for i in np.flatnonzero(bad):
-            status[i] = "diverged"
-            if not np.all(np.isfinite(x[:, i])) or not np.all(np.isfinite(tau[:, i])):
-                message[i] = f"non-finite state or control at t = {t:.3f} s"
-            else:
-                message[i] = f"position error {err[i]:.3g} m > bound {settings.error_bound:g} m at t = {t:.3f} s"
-            t_end[i] = t
-        stop |= bad
-        log_now = active & ((k % log_every == 0) | stop)
-        if np.any(log_now):
-            d_1, d_2 = disturbance_kernel(t, D)
-            row = (
-                np.full(B, t), *x, *tau, ref[0], ref[1],
-                np.broadcast_to(d_1, (B,)), np.broadcast_to(d_2, (B,)),
-                *(np.broadcast_to(out.signals[s], (B,)) for s in sig_names),
-            )
-            idx = np.flatnonzero(log_now)
-            rows = n_rows[idx]
-            for j, col in enumerate(row):
-                trace[j, rows, idx] = col[idx]
-            n_rows[idx] += 1
-        active &= ~stop
-        if k == n_ctrl or not np.any(active):
-            break
-        # control-grid statistics over [t, t + Tc) for the runs still going
-        a = active
-        tau_a = np.where(a, tau, 0.0)
-        if tau_prev is not None:
-            tv += np.where(a, np.abs(tau_a - tau_prev), 0.0)
-        tau_prev = tau_a
-        peak = np.maximum(peak, np.abs(tau_a))
-        sq += tau_a * tau_a * Tc
-        absint += np.abs(tau_a) * Tc
-        # advance: zero-order hold over m RK4 steps, integrators on the control grid
-        xn = x
-        for j in range(m):
-            xn = rk4_step(xn, t + j * dt, dt, tau_a, P, D)
-        x = np.where(a, xn, x)
-        z = np.where(a, z + Tc * out.z_dot, z)
+    out = _run(controller, inp, which, threads, strict=engine == "numba")
     wall = time.perf_counter() - t0
 
+    columns = TRACE_COLUMNS + sig_names
+    last_signals = {s: out.last[:, len(TRACE_COLUMNS) + j] for j, s in enumerate(sig_names)}
     base = {"settings": settings.as_dict() | {"duration": duration}, "controller": controller.config()}
     results = []
     for i in range(B):
-        n = n_rows[i]
-        cols = {name: trace[j, :n, i].copy() for j, name in enumerate(columns)}
-        stats = {
-            "tv_tau_u": tv[0, i], "tv_tau_r": tv[1, i],
-            "peak_tau_u": peak[0, i], "peak_tau_r": peak[1, i],
-            "effort_u": sq[0, i], "effort_r": sq[1, i],
-            "impulse_u": absint[0, i], "impulse_r": absint[1, i],
-        }
+        code, t_i = int(out.code[i]), float(out.t_end[i])
+        status = _engine.CODES[code]
+        if code == _engine.CODE_SINGULAR:
+            message = controller.singular_message(t_i, last_signals, i)
+        elif code == _engine.CODE_NONFINITE:
+            message = f"non-finite state or control at t = {t_i:.3f} s"
+        elif code == _engine.CODE_BOUND:
+            message = f"position error {out.err_stop[i]:.3g} m > bound {settings.error_bound:g} m at t = {t_i:.3f} s"
+        elif code == _engine.CODE_ERROR:
+            message = out.error_message[i]
+        else:
+            message = ""
+        n = int(out.n_rows[i])
+        # views into the batch's block (B, columns, rows): no copy of the traces
+        cols = {} if out.trace is None else {name: out.trace[i, j, :n] for j, name in enumerate(columns)}
+        stats = {name: float(out.stats[i, j]) for j, name in enumerate(_engine.STATS_FIELDS)}
         config = base | {
             "case": cases[i].as_dict(),
             "disturbance": disturbances[i].as_dict(),
             "plant": plist[i].as_dict(),
             "initial_state": x0[:, i].tolist(),
         }
-        results.append(RunResult(controller.name, cases[i].id, disturbances[i].id, str(status[i]), message[i],
-                                 float(t_end[i]), cols, {k: float(v) for k, v in stats.items()}, config, wall))
+        online = None if out.acc is None else _engine.online_metrics(out.acc[i], status, duration, stats)
+        final = {name: float(out.last[i, j]) for j, name in enumerate(columns)}
+        results.append(RunResult(controller.name, cases[i].id, disturbances[i].id, status, message, t_i, cols,
+                                 stats, config, wall, online, final, out.engine))
     return results
 
 
 def simulate(controller: Controller, case: Case, disturbance: Disturbance, params: RemusParams = PAPER,
-             settings: SimSettings = SimSettings(), initial_state=None) -> RunResult:
-    """One run: :func:`simulate_batch` with ``B = 1``."""
+             settings: SimSettings = SimSettings(), initial_state=None, **options: Any) -> RunResult:
+    """One run: :func:`simulate_batch` with ``B = 1`` (same keyword options)."""
     x0 = None if initial_state is None else np.asarray(initial_state, float).reshape(6, 1)
-    return simulate_batch(controller, [case], [disturbance], [params], settings, x0)[0]
+    return simulate_batch(controller, [case], [disturbance], [params], settings, x0, **options)[0]
