@@ -15,14 +15,29 @@ m/s^2, m/s^3.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, is_dataclass
+import math
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
 from plants.remus import PAPER, RemusParams
 
-__all__ = ["ControlOutput", "Controller", "check_controller"]
+__all__ = ["ControlOutput", "Controller", "check_controller", "validate_gains"]
+
+
+def validate_gains(gains: Any, positive: bool = False) -> None:
+    """Reject a gain that is not a finite non-negative (``positive``: positive) number.
+
+    For the ``__post_init__`` of a controller's frozen gains dataclass; the
+    message names the gain, the value found and what was expected.
+    """
+    expected = "a finite positive number" if positive else "a finite non-negative number"
+    for f in fields(gains):
+        value = getattr(gains, f.name)
+        ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+        if not ok or value < 0 or (positive and value == 0):
+            raise ValueError(f"gain '{f.name}': found {value!r}, expected {expected}")
 
 
 @dataclass

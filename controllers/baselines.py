@@ -26,20 +26,13 @@ law uses, so the logged configuration shows nothing the law ignores.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
+from bench.control import validate_gains
 from bench.registry import controllers
 from controllers.smc import SlidingModeController, SMCGains
 
 __all__ = ["AshrafiuonGains", "AshrafiuonSMC", "CorrectedGains", "CorrectedSMC", "DynamicLayerGains"]
-
-
-def _check_non_negative(gains) -> None:
-    for f in fields(gains):
-        value = getattr(gains, f.name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-            raise ValueError(f"gain '{f.name}': found {value!r}, expected a finite non-negative number")
 
 
 # The defaults are read from SMCGains, the one place holding the paper's values
@@ -59,7 +52,7 @@ class DynamicLayerGains:
     b_min: float = SMCGains.b_min  #: |b| below this is singular (m/(s kg m^2))
 
     def __post_init__(self) -> None:
-        _check_non_negative(self)
+        validate_gains(self)
 
 
 @dataclass(frozen=True)

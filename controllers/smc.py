@@ -27,7 +27,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from bench.control import ControlOutput, Controller
+from bench.control import Controller, validate_gains
 from bench.registry import controllers
 
 __all__ = [
@@ -186,9 +186,7 @@ class SMCGains:
     b_min: float = 1e-5  #: |b| below this is singular (m/(s kg m^2)); the paper's law reaches ~0.004 on the circle
 
     def __post_init__(self) -> None:
-        for name, value in self.__dict__.items():
-            if not np.isfinite(value) or value < 0:
-                raise ValueError(f"gain '{name}': found {value!r}, expected a finite non-negative number")
+        validate_gains(self)
 
 
 class SlidingModeController(Controller):
