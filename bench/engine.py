@@ -4,15 +4,28 @@
 and hands it to one of two loops here, which implement one semantics:
 
 * each control period ``T_c`` (``k = 0 .. n_ctrl``, ``t = k T_c``) the reference
-  is sampled and the controller evaluated on the state; the end-of-run rules are
-  checked (``singular`` first, then ``diverged``: non-finite state or control,
-  or position error beyond ``error_bound``); the row is logged every
-  ``log_every`` control steps and at the stopping step; a stopped run is frozen;
-* otherwise the control-grid statistics are accumulated over ``[t, t + T_c)``,
-  the control is held (zero-order hold) over ``m = T_c / dt`` classical RK4
-  steps of the plant (substep ``j`` starts at ``t + j dt``), and the
-  controller's integrators advance by ``T_c z_dot`` (forward Euler on the
-  control grid).
+  is sampled and the controller evaluated on the *measured* state (the true
+  state plus the noise row ``N[i, k]`` of :mod:`bench.noise`, when the batch has
+  noise); it returns the *command* ``c``. The actuator (:mod:`bench.actuators`,
+  state ``a``, zero at ``t = 0``) gives ``a1 = actuators_step(a, c, dt)``, the
+  control *applied* over the first plant step. The end-of-run rules are checked
+  on the true state and the command (``singular`` first, then ``diverged``:
+  non-finite state or command, or position error beyond ``error_bound``); the
+  row (true state, applied ``a1`` as ``tau_u, tau_r``, command as ``tau_*_cmd``)
+  is logged every ``log_every`` control steps and at the stopping step; a
+  stopped run is frozen;
+* otherwise the control-grid statistics of the command are accumulated over
+  ``[t, t + T_c)``, the command is held (zero-order hold) over ``m = T_c / dt``
+  classical RK4 steps of the plant (substep ``j`` starts at ``t + j dt``): substep
+  0 applies ``a1``, each later one first advances the actuator, ``a =
+  actuators_step(a, c, dt)``, and holds ``a`` over its RK4 step; ``a`` carries
+  over to the next period. The controller's integrators advance by ``T_c
+  z_dot`` (forward Euler on the control grid).
+
+With ideal actuators and no noise (the paper's setting; ``BatchInput.AC`` and
+``BatchInput.N`` are None) neither the actuator nor the measurement is computed:
+the applied control is the command and the controller sees the true state, the
+same floating-point operations as before either existed.
 
 Why two loops
 -------------
@@ -64,11 +77,15 @@ from typing import Any
 
 import numpy as np
 
+from bench.actuators import IDEAL, actuator_step, actuators_step
+from bench.metrics import control_metrics
+from bench.noise import measure
 from bench.scenarios import channel_kernel, disturbance_kernel, reference_kernel
-from plants.remus import remus_rhs
+from plants.remus import STATE_NAMES, remus_rhs
 
 __all__ = [
     "ACC_FIELDS",
+    "BASE_COLUMNS",
     "BatchInput",
     "BatchOutput",
     "CODES",
@@ -89,15 +106,22 @@ __all__ = [
 CODES = {0: "ok", 1: "singular", 2: "diverged", 3: "diverged", 4: "error"}
 CODE_OK, CODE_SINGULAR, CODE_NONFINITE, CODE_BOUND, CODE_ERROR = 0, 1, 2, 3, 4
 
-#: Control-grid statistics, in the order of ``BatchOutput.stats`` columns.
-STATS_FIELDS = ("tv_tau_u", "tv_tau_r", "peak_tau_u", "peak_tau_r", "effort_u", "effort_r", "impulse_u", "impulse_r")
+#: Control-grid statistics of the command, in the order of ``BatchOutput.stats`` columns:
+#: the eight sums of :mod:`bench.harness`, ``sat_n_u, sat_n_r`` (control steps with
+#: ``|tau_*_cmd| > tau_*_max``) and ``control_steps`` (``K``, the steps that advanced the run).
+STATS_FIELDS = ("tv_tau_u", "tv_tau_r", "peak_tau_u", "peak_tau_r", "effort_u", "effort_r", "impulse_u", "impulse_r",
+                "sat_n_u", "sat_n_r", "control_steps")
 N_STATS = len(STATS_FIELDS)
 
 #: Online metric accumulators, in the order of ``BatchOutput.acc`` columns.
 ACC_FIELDS = ("n_finite", "prev_t", "prev_e", "iae", "ise", "itae", "max_e", "settle_t", "pending",
               "ss_n", "ss_sum_e2", "ss_max_e", "ss_max_r", "last_t")
 N_ACC = len(ACC_FIELDS)
-N_BASE_COLUMNS = 13  # t, x, y, psi, u, v, r, tau_u, tau_r, x_d, y_d, d_1, d_2
+#: The trace columns every run has, before the controller's signals (``tau_u, tau_r``
+#: applied, ``tau_u_cmd, tau_r_cmd`` commanded); :data:`bench.harness.TRACE_COLUMNS`.
+BASE_COLUMNS = ("t", *STATE_NAMES, "tau_u", "tau_r", "tau_u_cmd", "tau_r_cmd", "x_d", "y_d", "d_1", "d_2")
+N_BASE_COLUMNS = len(BASE_COLUMNS)
+_COL = {name: j for j, name in enumerate(BASE_COLUMNS)}
 
 
 @dataclass
@@ -116,9 +140,11 @@ class BatchInput:
     log_every: int  #: control periods per logged row
     error_bound: float  #: position error beyond which a run is diverged (m)
     duration: float  #: run length (s)
-    n_signals: int  #: the controller's signals (trace columns after the 13 base ones)
+    n_signals: int  #: the controller's signals (trace columns after the base ones)
     keep_trace: bool = True
     metrics: tuple[float, float] | None = None  #: (band (m), ss_window (s)) to accumulate metrics online
+    AC: np.ndarray | None = None  #: (6, B) actuator coefficients (:meth:`Actuators.coefficients`); None: ideal
+    N: np.ndarray | None = None  #: (B, n_ctrl + 1, 6) measurement noise per control sample; None: none
 
     @property
     def B(self) -> int:
@@ -193,8 +219,7 @@ def online_metrics(acc: np.ndarray, status: str, duration: float, control_stats:
         "ss_max_error": a["ss_max_e"] if ss else nan,
         "ss_max_abs_r": a["ss_max_r"] if ss else nan,
     }
-    for key in ("effort_u", "effort_r", "peak_tau_u", "peak_tau_r", "tv_tau_u", "tv_tau_r"):
-        out[key] = float(control_stats.get(key, nan))
+    out |= control_metrics(control_stats)
     return out
 
 
@@ -249,18 +274,22 @@ def _acc_update(acc: np.ndarray, idx: np.ndarray, t: float, e: np.ndarray, r: np
 
 
 def run_numpy(controller, inp: BatchInput) -> BatchOutput:
-    """The lockstep numpy loop; calls ``controller.compute(t, x, ref, z)`` each control period."""
+    """The lockstep numpy loop; calls ``controller.compute(t, x_measured, ref, z)`` each control period."""
     out = _allocate(inp)
     B, Tc, dt, m = inp.B, inp.Tc, inp.dt, inp.m
-    R, D, P = inp.R, inp.D, inp.P
+    R, D, P, AC, N = inp.R, inp.D, inp.P, inp.AC, inp.N
     x = inp.X0.copy()
     z = inp.Z0.copy()
+    applied = np.zeros((2, B))  # actuator state: the applied control, zero at t = 0
+    limit = np.full((2, 1), np.inf) if AC is None else AC[0:2]
     sig_names = tuple(controller.signal_names)
     active = np.ones(B, dtype=bool)
     tv = np.zeros((2, B))
     peak = np.zeros((2, B))
     sq = np.zeros((2, B))
     absint = np.zeros((2, B))
+    sat_n = np.zeros((2, B))
+    steps = np.zeros(B)
     tau_prev = None
     messages: list[str] = [""] * B
     if inp.metrics is not None:
@@ -269,15 +298,21 @@ def run_numpy(controller, inp: BatchInput) -> BatchOutput:
     for k in range(inp.n_ctrl + 1):
         t = k * Tc
         ref = np.array(reference_kernel(t, *R))
+        seen = x if N is None else np.array(measure(*x, *N[:, k, :].T))  # what the controller sees
         try:
-            co = controller.compute(t, x, ref, z)
+            co = controller.compute(t, seen, ref, z)
         except Exception as exc:  # a law that raises is a result, not a crash
             for i in np.flatnonzero(active):
                 out.code[i], out.t_end[i] = CODE_ERROR, t
                 messages[i] = f"{type(exc).__name__}: {exc} at t = {t:.3f} s"
             active[:] = False
             break
-        tau = co.tau
+        tau = co.tau  # the command
+        if AC is None:
+            a1 = tau
+        else:  # applied over the first plant step (computed for a stopping run too: it is logged)
+            with np.errstate(invalid="ignore", over="ignore"):
+                a1 = np.array(actuators_step(applied[0], applied[1], tau[0], tau[1], dt, *AC))
         err = np.hypot(x[0] - ref[0], x[1] - ref[1])
         singular = co.singular if co.singular is not None else np.zeros(B, dtype=bool)
         x_fin = np.all(np.isfinite(x), axis=0)
@@ -295,7 +330,7 @@ def run_numpy(controller, inp: BatchInput) -> BatchOutput:
         if np.any(log_now | last_now):
             d_1, d_2 = disturbance_kernel(t, D)
             row = np.stack(np.broadcast_arrays(
-                np.full(B, t), *x, *tau, ref[0], ref[1], d_1, d_2,
+                np.full(B, t), *x, *a1, *tau, ref[0], ref[1], d_1, d_2,
                 *(np.asarray(co.signals[s], dtype=float) for s in sig_names),
             ))  # (n_columns, B)
             out.last[last_now] = row[:, last_now].T
@@ -304,8 +339,9 @@ def run_numpy(controller, inp: BatchInput) -> BatchOutput:
                 if out.trace is not None:
                     out.trace[idx, :, out.n_rows[idx]] = row[:, idx].T
                 if out.acc is not None:
-                    e_row = np.hypot(row[1, idx] - row[9, idx], row[2, idx] - row[10, idx])
-                    _acc_update(out.acc, idx, t, e_row, row[6, idx], band, ss_start)
+                    e_row = np.hypot(row[_COL["x"], idx] - row[_COL["x_d"], idx],
+                                     row[_COL["y"], idx] - row[_COL["y_d"], idx])
+                    _acc_update(out.acc, idx, t, e_row, row[_COL["r"], idx], band, ss_start)
                 out.n_rows[idx] += 1
         active &= ~stop
         if k == inp.n_ctrl or not np.any(active):
@@ -319,13 +355,23 @@ def run_numpy(controller, inp: BatchInput) -> BatchOutput:
         peak = np.maximum(peak, np.abs(tau_a))
         sq += tau_a * tau_a * Tc
         absint += np.abs(tau_a) * Tc
-        # advance: zero-order hold over m RK4 steps, integrators on the control grid
+        sat_n += np.abs(tau_a) > limit
+        steps += a
+        # advance: zero-order hold of the command over m RK4 steps, integrators on the control grid
         xn = x
-        for j in range(m):
-            xn = rk4_step(xn, t + j * dt, dt, tau_a, P, D)
+        if AC is None:
+            for j in range(m):
+                xn = rk4_step(xn, t + j * dt, dt, tau_a, P, D)
+        else:
+            ap = np.where(a, a1, 0.0)
+            for j in range(m):
+                if j > 0:
+                    ap = np.array(actuators_step(ap[0], ap[1], tau_a[0], tau_a[1], dt, *AC))
+                xn = rk4_step(xn, t + j * dt, dt, ap, P, D)
+            applied = np.where(a, ap, applied)
         x = np.where(a, xn, x)
         z = np.where(a, z + Tc * co.z_dot, z)
-    out.stats[:] = np.concatenate([tv, peak, sq, absint]).T  # STATS_FIELDS order
+    out.stats[:] = np.concatenate([tv, peak, sq, absint, sat_n, steps[None, :]]).T  # STATS_FIELDS order
     out.error_message = messages
     out.engine = "numpy"
     return out
@@ -335,8 +381,8 @@ def run_numpy(controller, inp: BatchInput) -> BatchOutput:
 # the compiled loop (controllers with a kernel; element by element)
 # ---------------------------------------------------------------------------
 _TEMPLATE = '''
-def run_one(i, X0, Z0, R, D, P, A, n_ctrl, Tc, dt, m, log_every, error_bound, keep, want_metrics,
-            band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc):
+def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, n_ctrl, Tc, dt, m, log_every, error_bound, keep,
+            want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc):
     x0 = X0[0, i]; x1 = X0[1, i]; x2 = X0[2, i]; x3 = X0[3, i]; x4 = X0[4, i]; x5 = X0[5, i]
 @Z_LOAD@
 @A_LOAD@
@@ -347,8 +393,11 @@ def run_one(i, X0, Z0, R, D, P, A, n_ctrl, Tc, dt, m, log_every, error_bound, ke
     f7 = D[15, i]
     p0 = P[0, i]; p1 = P[1, i]; p2 = P[2, i]; p3 = P[3, i]; p4 = P[4, i]; p5 = P[5, i]; p6 = P[6, i]
     p7 = P[7, i]; p8 = P[8, i]
+    ac0 = AC[0, i]; ac1 = AC[1, i]; ac2 = AC[2, i]; ac3 = AC[3, i]; ac4 = AC[4, i]; ac5 = AC[5, i]
     tv_u = 0.0; tv_r = 0.0; pk_u = 0.0; pk_r = 0.0; sq_u = 0.0; sq_r = 0.0; ab_u = 0.0; ab_r = 0.0
+    sn_u = 0.0; sn_r = 0.0; n_steps = 0.0
     tu_prev = 0.0; tr_prev = 0.0
+    au = 0.0; ar = 0.0  # actuator state: the applied control, zero at t = 0
     # online metric accumulators (see ACC_FIELDS)
     n_fin = 0.0; prev_t = 0.0; prev_e = 0.0; iae = 0.0; ise = 0.0; itae = 0.0; max_e = -np.inf
     settle = np.nan; pending = 1.0; ss_n = 0.0; ss_e2 = 0.0; ss_max_e = -np.inf; ss_max_r = -np.inf
@@ -359,11 +408,20 @@ def run_one(i, X0, Z0, R, D, P, A, n_ctrl, Tc, dt, m, log_every, error_bound, ke
     for k in range(n_ctrl + 1):
         t = k * Tc
         ref = REF(t, rc0, rc1, rc2, rc3, rc4, rc5, rc6, rc7, rc8, rc9)
-        o = KERNEL(x0, x1, x2, x3, x4, x5, @Z_ARGS@ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6],
+        if noise_on:  # the controller sees the measurement
+            y0, y1, y2, y3, y4, y5 = MEAS(x0, x1, x2, x3, x4, x5, NZ[i, k, 0], NZ[i, k, 1], NZ[i, k, 2],
+                                          NZ[i, k, 3], NZ[i, k, 4], NZ[i, k, 5])
+        else:
+            y0 = x0; y1 = x1; y2 = x2; y3 = x3; y4 = x4; y5 = x5
+        o = KERNEL(y0, y1, y2, y3, y4, y5, @Z_ARGS@ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6],
                    ref[7]@A_ARGS@)
-        tu = _f(o[0])
+        tu = _f(o[0])  # the command
         tr = _f(o[1])
 @OUT_LOAD@
+        if act_on:  # applied over the first plant step
+            au1, ar1 = ACT(au, ar, tu, tr, dt, ac0, ac1, ac2, ac3, ac4, ac5)
+        else:
+            au1 = tu; ar1 = tr
         err = np.hypot(x0 - ref[0], x1 - ref[1])
         x_fin = (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2) and math.isfinite(x3)
                  and math.isfinite(x4) and math.isfinite(x5))
@@ -379,15 +437,17 @@ def run_one(i, X0, Z0, R, D, P, A, n_ctrl, Tc, dt, m, log_every, error_bound, ke
             d_2 = CHAN(t, f0, f1, f2, f3, f4, f5, f6, f7)
             if stop or k == n_ctrl:
                 last[i, 0] = t; last[i, 1] = x0; last[i, 2] = x1; last[i, 3] = x2; last[i, 4] = x3
-                last[i, 5] = x4; last[i, 6] = x5; last[i, 7] = tu; last[i, 8] = tr; last[i, 9] = ref[0]
-                last[i, 10] = ref[1]; last[i, 11] = d_1; last[i, 12] = d_2
+                last[i, 5] = x4; last[i, 6] = x5; last[i, 7] = au1; last[i, 8] = ar1; last[i, 9] = tu
+                last[i, 10] = tr; last[i, 11] = ref[0]; last[i, 12] = ref[1]; last[i, 13] = d_1
+                last[i, 14] = d_2
 @LAST_SIGNALS@
             if stop or k % log_every == 0:
                 if keep:
                     trace[i, 0, n] = t; trace[i, 1, n] = x0; trace[i, 2, n] = x1; trace[i, 3, n] = x2
-                    trace[i, 4, n] = x3; trace[i, 5, n] = x4; trace[i, 6, n] = x5; trace[i, 7, n] = tu
-                    trace[i, 8, n] = tr; trace[i, 9, n] = ref[0]; trace[i, 10, n] = ref[1]
-                    trace[i, 11, n] = d_1; trace[i, 12, n] = d_2
+                    trace[i, 4, n] = x3; trace[i, 5, n] = x4; trace[i, 6, n] = x5; trace[i, 7, n] = au1
+                    trace[i, 8, n] = ar1; trace[i, 9, n] = tu; trace[i, 10, n] = tr
+                    trace[i, 11, n] = ref[0]; trace[i, 12, n] = ref[1]; trace[i, 13, n] = d_1
+                    trace[i, 14, n] = d_2
 @TRACE_SIGNALS@
                 if want_metrics:
                     e = np.hypot(x0 - ref[0], x1 - ref[1])
@@ -438,8 +498,17 @@ def run_one(i, X0, Z0, R, D, P, A, n_ctrl, Tc, dt, m, log_every, error_bound, ke
         sq_r += tr * tr * Tc
         ab_u += abs(tu) * Tc
         ab_r += abs(tr) * Tc
-        # zero-order hold over m RK4 steps
+        if abs(tu) > ac0:
+            sn_u += 1.0
+        if abs(tr) > ac1:
+            sn_r += 1.0
+        n_steps += 1.0
+        # zero-order hold of the command over m RK4 steps; the actuator advances once per plant step
+        au = au1
+        ar = ar1
         for j in range(m):
+            if act_on and j > 0:
+                au, ar = ACT(au, ar, tu, tr, dt, ac0, ac1, ac2, ac3, ac4, ac5)
             ts = t + j * dt
             d1a = CHAN(ts, e0, e1, e2, e3, e4, e5, e6, e7)
             d2a = CHAN(ts, f0, f1, f2, f3, f4, f5, f6, f7)
@@ -447,12 +516,12 @@ def run_one(i, X0, Z0, R, D, P, A, n_ctrl, Tc, dt, m, log_every, error_bound, ke
             d2b = CHAN(ts + 0.5 * dt, f0, f1, f2, f3, f4, f5, f6, f7)
             d1c = CHAN(ts + dt, e0, e1, e2, e3, e4, e5, e6, e7)
             d2c = CHAN(ts + dt, f0, f1, f2, f3, f4, f5, f6, f7)
-            k1 = RHS(x2, x3, x4, x5, tu, tr, d1a, d2a, p0, p1, p2, p3, p4, p5, p6, p7, p8)
-            k2 = RHS(x2 + h * k1[2], x3 + h * k1[3], x4 + h * k1[4], x5 + h * k1[5], tu, tr, d1b, d2b,
+            k1 = RHS(x2, x3, x4, x5, au, ar, d1a, d2a, p0, p1, p2, p3, p4, p5, p6, p7, p8)
+            k2 = RHS(x2 + h * k1[2], x3 + h * k1[3], x4 + h * k1[4], x5 + h * k1[5], au, ar, d1b, d2b,
                      p0, p1, p2, p3, p4, p5, p6, p7, p8)
-            k3 = RHS(x2 + h * k2[2], x3 + h * k2[3], x4 + h * k2[4], x5 + h * k2[5], tu, tr, d1b, d2b,
+            k3 = RHS(x2 + h * k2[2], x3 + h * k2[3], x4 + h * k2[4], x5 + h * k2[5], au, ar, d1b, d2b,
                      p0, p1, p2, p3, p4, p5, p6, p7, p8)
-            k4 = RHS(x2 + dt * k3[2], x3 + dt * k3[3], x4 + dt * k3[4], x5 + dt * k3[5], tu, tr, d1c, d2c,
+            k4 = RHS(x2 + dt * k3[2], x3 + dt * k3[3], x4 + dt * k3[4], x5 + dt * k3[5], au, ar, d1c, d2c,
                      p0, p1, p2, p3, p4, p5, p6, p7, p8)
             x0 = x0 + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
             x1 = x1 + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
@@ -465,28 +534,29 @@ def run_one(i, X0, Z0, R, D, P, A, n_ctrl, Tc, dt, m, log_every, error_bound, ke
     n_rows[i] = n
     stats[i, 0] = tv_u; stats[i, 1] = tv_r; stats[i, 2] = pk_u; stats[i, 3] = pk_r
     stats[i, 4] = sq_u; stats[i, 5] = sq_r; stats[i, 6] = ab_u; stats[i, 7] = ab_r
+    stats[i, 8] = sn_u; stats[i, 9] = sn_r; stats[i, 10] = n_steps
     if want_metrics:
         acc[i, 0] = n_fin; acc[i, 1] = prev_t; acc[i, 2] = prev_e; acc[i, 3] = iae; acc[i, 4] = ise
         acc[i, 5] = itae; acc[i, 6] = max_e; acc[i, 7] = settle; acc[i, 8] = pending; acc[i, 9] = ss_n
         acc[i, 10] = ss_e2; acc[i, 11] = ss_max_e; acc[i, 12] = ss_max_r; acc[i, 13] = last_t
 
 
-def run_serial(X0, Z0, R, D, P, A, n_ctrl, Tc, dt, m, log_every, error_bound, keep, want_metrics,
-               band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc):
+def run_serial(X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, n_ctrl, Tc, dt, m, log_every, error_bound, keep,
+               want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc):
     for i in range(X0.shape[1]):
-        run_one(i, X0, Z0, R, D, P, A, n_ctrl, Tc, dt, m, log_every, error_bound, keep, want_metrics,
-                band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc)
+        run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, n_ctrl, Tc, dt, m, log_every, error_bound, keep,
+                want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc)
 
 
-def run_parallel(X0, Z0, R, D, P, A, n_ctrl, Tc, dt, m, log_every, error_bound, keep, want_metrics,
-                 band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc):
+def run_parallel(X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, n_ctrl, Tc, dt, m, log_every, error_bound, keep,
+                 want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc):
     for i in prange(X0.shape[1]):
-        run_one(i, X0, Z0, R, D, P, A, n_ctrl, Tc, dt, m, log_every, error_bound, keep, want_metrics,
-                band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc)
+        run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, n_ctrl, Tc, dt, m, log_every, error_bound, keep,
+                want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc)
 '''
 
 #: Bump to invalidate every compiled loop (the template's hash does this too).
-_ENGINE_VERSION = "1"
+_ENGINE_VERSION = "2"
 _NOT_JITTED_PREFIXES = ("numpy", "numba", "math", "builtins", "scipy")
 
 
@@ -683,7 +753,8 @@ def compiled_loop(controller, n_args: int) -> dict[str, Any]:
         if key in _LOOPS:
             return _LOOPS[key]
         py_kernel = getattr(kernel, "py_func", kernel)
-        graph = set(_call_graph(py_kernel)) | {remus_rhs, reference_kernel, channel_kernel}
+        graph = set(_call_graph(py_kernel)) | {remus_rhs, reference_kernel, channel_kernel, actuators_step,
+                                               actuator_step, measure}
         src_key = _source_key(list(graph) + [sys.modules[__name__]]) if isinstance(py_kernel, types.FunctionType) \
             else None
         source = _render(n_states, n_signals, n_args)
@@ -691,6 +762,7 @@ def compiled_loop(controller, n_args: int) -> dict[str, Any]:
             "np": np, "math": math, "prange": numba.prange,
             "KERNEL": jit_function(kernel), "RHS": jit_function(remus_rhs),
             "REF": jit_function(reference_kernel), "CHAN": jit_function(channel_kernel),
+            "ACT": jit_function(actuators_step), "MEAS": jit_function(measure),
             "_f": _helpers()["_f"],
         }
         path: Path | None = None
@@ -754,7 +826,10 @@ def run_numba(controller, inp: BatchInput, threads: int | None = None) -> BatchO
     acc = out.acc if out.acc is not None else np.zeros((1, N_ACC))
     band, ss_window = inp.metrics if inp.metrics is not None else (0.0, 0.0)
     f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
-    args = (f64(inp.X0), f64(inp.Z0), f64(inp.R), f64(inp.D), f64(inp.P), A,
+    act_on, noise_on = inp.AC is not None, inp.N is not None
+    AC = f64(inp.AC) if act_on else np.repeat(IDEAL.coefficients()[:, None], B, axis=1)  # read, never stepped
+    NZ = f64(inp.N) if noise_on else np.zeros((1, 1, 6))
+    args = (f64(inp.X0), f64(inp.Z0), f64(inp.R), f64(inp.D), f64(inp.P), A, AC, act_on, NZ, noise_on,
             int(inp.n_ctrl), float(inp.Tc), float(inp.dt), int(inp.m), int(inp.log_every),
             float(inp.error_bound), bool(inp.keep_trace), inp.metrics is not None,
             float(band), float(inp.duration - ss_window - 1e-9),

@@ -3,10 +3,32 @@
 A batch of ``B`` runs advances in lockstep semantics: one controller; per
 element a case (reference and initial state), a disturbance and a plant
 parameter set. Each control period ``T_c`` the controller is sampled on the
-state, its output is held (zero-order hold) over ``T_c / dt`` fixed RK4 steps
-of the plant, and the controller's integrators advance by ``T_c z_dot``
-(forward Euler on the control grid). The trace is logged every
-``1/log_rate`` s into preallocated arrays.
+measured state, its command is held (zero-order hold) over ``T_c / dt`` fixed
+RK4 steps of the plant through the actuator model, and the controller's
+integrators advance by ``T_c z_dot`` (forward Euler on the control grid). The
+trace is logged every ``1/log_rate`` s into preallocated arrays.
+
+Realistic operation (``SimSettings.actuators``, ``SimSettings.noise``)
+----------------------------------------------------------------------
+* **Measurement noise** (:mod:`bench.noise`): the controller, and only the
+  controller, sees ``x + N[i, k]`` at control step ``k``; ``N`` is drawn before
+  the loop, keyed by (seed, case, disturbance), never by the controller (common
+  random numbers). The reference, the end-of-run rules, the logged state and
+  every metric use the true state; the controller's logged signals are what it
+  computed from the measurement.
+* **Actuators** (:mod:`bench.actuators`): the command ``c`` (held over the
+  control period) drives the actuator, advanced once per plant step ``dt``
+  (exact rate-limited lag); the value it reaches at the end of a plant step is
+  the control applied over that step, so with ideal actuators the plant gets
+  ``c`` from ``t_k`` on, exactly as a plain zero-order hold. The applied
+  control starts at zero at ``t = 0``. The trace logs ``tau_u, tau_r`` =
+  applied over the plant step that starts at the row's time, and ``tau_u_cmd,
+  tau_r_cmd`` = the command, held over the control period. The end-of-run rules
+  and the control-grid statistics read the command.
+
+Both are declared in :data:`FEATURES`. With ideal actuators and no noise (the
+defaults, the paper's suite) neither is computed: no noise array, no actuator
+step, the same floating-point operations and traces as a plain ZOH loop.
 
 Time advances in exactly one module, :mod:`bench.engine`, which holds the two
 implementations of that loop: the numpy loop (any controller; the reference
@@ -25,10 +47,11 @@ A run ends early, as a *result* and never an exception, when
 
 The row at the stopping time is logged, then the run is frozen.
 
-Control-grid statistics (``RunResult.control_stats``), over the control steps
-that advanced the run, ``k = 0 .. K - 1``: ``tv_tau_* = sum |tau[k] -
-tau[k-1]|``, ``peak_tau_* = max |tau[k]|``, ``effort_* = sum tau[k]^2 T_c``,
-``impulse_* = sum |tau[k]| T_c``.
+Control-grid statistics (``RunResult.control_stats``), of the command ``tau[k]``
+over the control steps that advanced the run, ``k = 0 .. K - 1``: ``tv_tau_* =
+sum |tau[k] - tau[k-1]|``, ``peak_tau_* = max |tau[k]|``, ``effort_* = sum
+tau[k]^2 T_c``, ``impulse_* = sum |tau[k]| T_c``, ``sat_n_* = #{k : |tau[k]| >
+tau_*_max}`` and ``control_steps = K``.
 """
 
 from __future__ import annotations
@@ -44,17 +67,23 @@ import numpy as np
 from bench import engine as _engine
 from bench.control import Controller
 from bench.engine import BatchInput, rk4_step
+from bench.noise import draw_noise_batch
 from bench.scenarios import Case, Disturbance, SimSettings
-from plants.remus import PAPER, STATE_NAMES, RemusParams
+from plants.remus import PAPER, RemusParams
 
-__all__ = ["ENGINES", "RunResult", "TRACE_COLUMNS", "resolve_engine", "rk4_step", "simulate", "simulate_batch"]
+__all__ = ["ENGINES", "FEATURES", "RunResult", "TRACE_COLUMNS", "TRACE_UNITS", "resolve_engine", "rk4_step",
+           "simulate", "simulate_batch"]
 
-#: Columns every trace has (SI units), before the controller's own signals.
-TRACE_COLUMNS = ("t", *STATE_NAMES, "tau_u", "tau_r", "x_d", "y_d", "d_1", "d_2")
+#: Columns every trace has (SI units), before the controller's own signals: ``tau_u, tau_r``
+#: applied to the plant, ``tau_u_cmd, tau_r_cmd`` commanded (equal with ideal actuators).
+TRACE_COLUMNS = _engine.BASE_COLUMNS
 TRACE_UNITS = {
     "t": "s", "x": "m", "y": "m", "psi": "rad", "u": "m/s", "v": "m/s", "r": "rad/s",
-    "tau_u": "N", "tau_r": "N m", "x_d": "m", "y_d": "m", "d_1": "m/s^2", "d_2": "rad/s^2",
+    "tau_u": "N", "tau_r": "N m", "tau_u_cmd": "N", "tau_r_cmd": "N m",
+    "x_d": "m", "y_d": "m", "d_1": "m/s^2", "d_2": "rad/s^2",
 }
+#: The realistic-operation settings this harness applies (``bench run`` warns about others).
+FEATURES = frozenset({"actuators", "noise"})
 STATUSES = ("ok", "diverged", "singular", "error")
 ENGINES = ("auto", "numpy", "numba")
 
@@ -138,6 +167,7 @@ def simulate_batch(
     metrics: bool = False,
     band: float = 0.05,
     ss_window: float = 10.0,
+    noise_replicates: Sequence[int | None] | None = None,
 ) -> list[RunResult]:
     """Simulate ``B = len(cases)`` runs and return one result each.
 
@@ -152,7 +182,8 @@ def simulate_batch(
         The plant each element runs on (the controller keeps its own nominal model).
     settings : SimSettings
         Steps, log rate, duration (the settings', else the first case's: all
-        elements share one duration) and error bound.
+        elements share one duration), error bound, actuators, measurement
+        noise and its seed (see the module docstring).
     initial_states : array_like (6, B), optional
         Overrides the cases' initial states.
     engine : {"auto", "numpy", "numba"}
@@ -167,6 +198,10 @@ def simulate_batch(
         With ``metrics=True`` each result's ``metrics`` holds the columns of
         :func:`bench.metrics.run_metrics` (``band`` m, ``ss_window`` s),
         accumulated online on the logged samples.
+    noise_replicates : sequence of B ints or None, optional
+        A replicate index per element, added to the noise key (seed, case,
+        disturbance) so repeated draws of one cell meet different noise
+        (:func:`bench.noise.noise_seed_sequence`); default none.
     """
     B = len(cases)
     if len(disturbances) != B:
@@ -193,10 +228,18 @@ def simulate_batch(
     controller.design(R)
     z0 = np.asarray(controller.reset(B), dtype=float).reshape(len(controller.state_names), B)
     sig_names = tuple(controller.signal_names)
+    # realistic operation: nothing is computed for ideal actuators and perfect measurement
+    AC = None if settings.actuators.is_ideal else \
+        np.ascontiguousarray(np.repeat(settings.actuators.coefficients()[:, None], B, axis=1))
+    if noise_replicates is not None and len(noise_replicates) != B:
+        raise ValueError(f"noise_replicates: found {len(noise_replicates)} elements, expected {B}")
+    N = None if settings.noise.is_zero else draw_noise_batch(
+        settings.noise, n_ctrl + 1, settings.seed, [c.id for c in cases], [d.id for d in disturbances],
+        noise_replicates)
     inp = BatchInput(R=R, D=D, P=P, X0=x0, Z0=z0, n_ctrl=n_ctrl, Tc=Tc, dt=dt, m=m,
                      log_every=settings.log_every, error_bound=settings.error_bound, duration=duration,
                      n_signals=len(sig_names), keep_trace=keep_trace,
-                     metrics=(float(band), float(ss_window)) if metrics else None)
+                     metrics=(float(band), float(ss_window)) if metrics else None, AC=AC, N=N)
 
     t0 = time.perf_counter()
     out = _run(controller, inp, which, threads, strict=engine == "numba")
@@ -229,6 +272,8 @@ def simulate_batch(
             "plant": plist[i].as_dict(),
             "initial_state": x0[:, i].tolist(),
         }
+        if N is not None and noise_replicates is not None:
+            config["noise_replicate"] = noise_replicates[i]
         online = None if out.acc is None else _engine.online_metrics(out.acc[i], status, duration, stats)
         final = {name: float(out.last[i, j]) for j, name in enumerate(columns)}
         results.append(RunResult(controller.name, cases[i].id, disturbances[i].id, status, message, t_i, cols,

@@ -11,7 +11,8 @@ topic                          fields (SI units)
 ``/<controller>/state``        ``t`` (s), ``x, y`` (m), ``psi`` (rad), ``u, v``
                                (m/s), ``r`` (rad/s)
 ``/<controller>/reference``    ``t``, ``x_d, y_d`` (m)
-``/<controller>/control``      ``t``, ``tau_u`` (N), ``tau_r`` (N m)
+``/<controller>/control``      ``t``, ``tau_u`` (N), ``tau_r`` (N m) applied,
+                               ``tau_u_cmd`` (N), ``tau_r_cmd`` (N m) commanded
 ``/<controller>/errors``       ``t``, ``e_x = x - x_d``, ``e_y = y - y_d``,
                                ``e = hypot(e_x, e_y)`` (m, derived, not read
                                back), and the law's error signals ``e_*``
@@ -109,7 +110,8 @@ MAGIC = struct.pack("<8B", 137, 77, 67, 65, 80, 48, 13, 10)
 GROUPS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "state": ("State", "vehicle state: position, heading, body velocities", ("x", "y", "psi", "u", "v", "r")),
     "reference": ("Reference", "reference position of the case", ("x_d", "y_d")),
-    "control": ("Control", "control inputs (surge force, yaw moment)", ("tau_u", "tau_r")),
+    "control": ("Control", "control inputs (surge force, yaw moment): applied (tau_u, tau_r) and commanded (*_cmd)",
+                ("tau_u", "tau_r", "tau_u_cmd", "tau_r_cmd")),
     "errors": ("Errors", "position errors (derived) and the law's error signals (e_*)", ()),
     "law": ("Law", "the control law's internals", ()),
     "disturbance": ("Disturbance", "additive disturbances of eq (36)", ("d_1", "d_2")),

@@ -22,7 +22,15 @@ ss_max_abs_r       max |r| over the last ss_window s          rad/s
 effort_u, effort_r int tau^2 dt on the control grid           N^2 s, N^2 m^2 s
 peak_tau_u, _r     max |tau| on the control grid              N, N m
 tv_tau_u, _r       sum |tau[k+1] - tau[k]| on the control grid N, N m
+sat_frac_u, _r     sat_n / K: fraction of the control steps   1
+                   with |tau_cmd[k]| > tau_max
 =================  =========================================  ===========
+
+``tau[k]`` is the *commanded* control of control step ``k`` (``tau_*_cmd``; the
+applied one with ideal actuators), ``K`` the control steps that advanced the run
+(``control_stats["control_steps"]``) and ``sat_n`` the ones among them whose
+command exceeded the actuator's magnitude limit (``control_stats["sat_n_u"]``,
+``["sat_n_r"]``; 0 with no limit).
 
 The band is 0.05 m and the steady-state window the last 10 s by default.
 Steady-state metrics and the settling time are NaN for a run that did not
@@ -36,19 +44,23 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["METRIC_COLUMNS", "IDENTITY_COLUMNS", "first_time_within", "position_error", "run_metrics", "trapezoid"]
+__all__ = ["METRIC_COLUMNS", "METRIC_UNITS", "IDENTITY_COLUMNS", "control_metrics", "first_time_within",
+           "position_error", "run_metrics", "trapezoid"]
 
 IDENTITY_COLUMNS = ("controller", "case", "disturbance", "status", "message", "t_end")
 METRIC_COLUMNS = (
     "iae", "ise", "itae", "rms_error", "max_error", "settling_time", "ss_rms_error", "ss_max_error",
     "ss_max_abs_r", "effort_u", "effort_r", "peak_tau_u", "peak_tau_r", "tv_tau_u", "tv_tau_r",
+    "sat_frac_u", "sat_frac_r",
 )
 METRIC_UNITS = {
     "t_end": "s", "iae": "m s", "ise": "m^2 s", "itae": "m s^2", "rms_error": "m", "max_error": "m",
     "settling_time": "s", "ss_rms_error": "m", "ss_max_error": "m", "ss_max_abs_r": "rad/s",
     "effort_u": "N^2 s", "effort_r": "N^2 m^2 s", "peak_tau_u": "N", "peak_tau_r": "N m",
-    "tv_tau_u": "N", "tv_tau_r": "N m",
+    "tv_tau_u": "N", "tv_tau_r": "N m", "sat_frac_u": "1", "sat_frac_r": "1",
 }
+#: metric columns read from the control-grid statistics as they are
+_CONTROL_STATS_METRICS = ("effort_u", "effort_r", "peak_tau_u", "peak_tau_r", "tv_tau_u", "tv_tau_r")
 
 
 def trapezoid(y: np.ndarray, t: np.ndarray) -> float:
@@ -70,6 +82,20 @@ def first_time_within(t: np.ndarray, value: np.ndarray, band: float) -> float:
         return float(t[0])
     k = outside[-1] + 1
     return float(t[k]) if k < len(t) else math.nan
+
+
+def control_metrics(control_stats: Mapping[str, float]) -> dict[str, float]:
+    """The metric columns that come from the control-grid statistics (NaN for a missing statistic).
+
+    ``sat_frac_* = sat_n_* / control_steps``: NaN when the run advanced no control
+    step, or for statistics written before the counters existed.
+    """
+    nan = math.nan
+    out = {key: float(control_stats.get(key, nan)) for key in _CONTROL_STATS_METRICS}
+    K = float(control_stats.get("control_steps", nan))
+    for ch in ("u", "r"):
+        out[f"sat_frac_{ch}"] = float(control_stats.get(f"sat_n_{ch}", nan)) / K if K > 0 else nan
+    return out
 
 
 def run_metrics(
@@ -101,6 +127,5 @@ def run_metrics(
         "ss_max_error": float(e[ss].max()) if full and ss.any() else nan,
         "ss_max_abs_r": float(np.abs(np.asarray(trace["r"])[ss]).max()) if full and ss.any() else nan,
     }
-    for key in ("effort_u", "effort_r", "peak_tau_u", "peak_tau_r", "tv_tau_u", "tv_tau_r"):
-        out[key] = float(control_stats.get(key, nan))
+    out |= control_metrics(control_stats)
     return out

@@ -20,8 +20,8 @@ entity                                    content
 ``/plots/<c>/velocity``                   Scalars (m/s): ``u, u_d, v, v_d``
 ``/plots/<c>/yaw_rate``                   Scalars (rad/s): ``r``
 ``/plots/<c>/heading``                    Scalars (rad): ``psi``
-``/plots/<c>/control/tau_u``              Scalars (N)
-``/plots/<c>/control/tau_r``              Scalars (N m)
+``/plots/<c>/control/tau_u``              Scalars (N): ``tau_u`` applied[, ``tau_u_cmd``]
+``/plots/<c>/control/tau_r``              Scalars (N m): ``tau_r`` applied[, ``tau_r_cmd``]
 ``/plots/<c>/sliding``                    Scalars (m/s, m/s^2): ``S_1, S_2``
 ``/plots/<c>/disturbance``                Scalars (m/s^2, rad/s^2): ``d_1, d_2``
 ``/runs/<c>``                             TextDocument, static: status, message, gains
@@ -29,8 +29,11 @@ entity                                    content
 
 An entity with several series holds one Scalars batch per sample, in the
 order listed; series exist only where the trace has the columns (the LQR has
-no sliding surfaces). Positions are logged as ``(x, -y)``: the 2D view is
-y-down, so the figure shows ``x`` to the right and ``y`` up, as the paper's x-y plots do.
+no sliding surfaces). The commanded control ``tau_*_cmd`` is drawn beside the
+applied one only where the two differ (actuator limits or lag); with ideal
+actuators they are the same samples and only the applied one is logged.
+Positions are logged as ``(x, -y)``: the 2D view is y-down, so the figure
+shows ``x`` to the right and ``y`` up, as the paper's x-y plots do.
 Rerun stores positions in float32 (scalars stay float64).
 
 The default blueprint puts the x-y scene on the left and, on the right, tabs:
@@ -95,8 +98,8 @@ SERIES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("velocity", ("u", "u_d", "v", "v_d")),
     ("yaw_rate", ("r",)),
     ("heading", ("psi",)),
-    ("control/tau_u", ("tau_u",)),
-    ("control/tau_r", ("tau_r",)),
+    ("control/tau_u", ("tau_u", "tau_u_cmd")),
+    ("control/tau_r", ("tau_r", "tau_r_cmd")),
     ("sliding", ("S_1", "S_2")),
     ("disturbance", ("d_1", "d_2")),
 )
@@ -122,6 +125,10 @@ def plot_series(trace: Mapping[str, np.ndarray]) -> dict[str, dict[str, np.ndarr
         cols["e_x"] = cols["x"] - cols["x_d"]
         cols["e_y"] = cols["y"] - cols["y_d"]
         cols["e"] = np.hypot(cols["e_x"], cols["e_y"])
+    for applied in ("tau_u", "tau_r"):  # a command equal to the applied control adds nothing
+        cmd = f"{applied}_cmd"
+        if cmd in cols and applied in cols and np.array_equal(cols[cmd], cols[applied], equal_nan=True):
+            del cols[cmd]
     out = {}
     for entity, names in SERIES:
         present = {n: cols[n] for n in names if n in cols}

@@ -173,4 +173,4 @@ def test_compiled_loop_is_cached_on_disk(tmp_path, monkeypatch):
     loops = engine.compiled_loop(ctrl, len(ctrl.kernel_args()))
     assert loops["cached"] and loops["path"].startswith(str(tmp_path))
     source = open(loops["path"]).read()
-    assert "KERNEL(x0, x1, x2, x3, x4, x5, z0, z1, ref[0]" in source and "a22)" in source
+    assert "KERNEL(y0, y1, y2, y3, y4, y5, z0, z1, ref[0]" in source and "a22)" in source

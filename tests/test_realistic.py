@@ -1,11 +1,11 @@
 """Realistic operation and tuning (issue 7): actuators, measurement noise, parameter sets, suites,
 feasibility warnings, gain tuning and ``bench run --gains``.
 
-The harness does not apply actuators and noise yet; :func:`_reference_loop` is the
-integration recipe of :mod:`bench.actuators` and :mod:`bench.noise`, written out in
-numpy, so the closed-loop properties (the applied control never exceeds its limit,
-every controller meets the same noise) are tested now and the integrated harness can
-be compared with it later.
+:func:`_reference_loop` is the integration recipe of :mod:`bench.actuators` and
+:mod:`bench.noise` written out in plain numpy, one run at a time; the harness (both
+engine loops) is tested equal to it, and the closed-loop properties (the applied
+control never exceeds its limit, every controller meets the same noise, the paper's
+ideal setting unchanged) are tested on real harness runs.
 """
 
 from __future__ import annotations
@@ -103,9 +103,10 @@ def test_actuator_and_noise_kernels_compile_with_numba():
     numba = pytest.importorskip("numba")
     from bench.engine import jit_function
 
-    one = numba.njit(actuator_step)
-    assert one(0.3, 50.0, 0.001, *REMUS.coefficients()[[0, 2, 4]]) == actuator_step(0.3, 50.0, 0.001,
-                                                                                    *REMUS.coefficients()[[0, 2, 4]])
+    one = jit_function(actuator_step)
+    for lag in (0.0, 0.05):  # rate limit alone, and with a lag (the ramp-then-exponential step)
+        args = (0.3, 50.0, 0.001, *REMUS.coefficients()[[0, 2]], lag)
+        assert one(*args) == actuator_step(*args) and isinstance(one(*args), float)
     step = jit_function(actuators_step)
     meas = numba.njit(measure)
     args = (0.3, -0.2, 50.0, -9.0, 0.001, *REMUS.coefficients())
@@ -225,6 +226,31 @@ def test_every_controller_meets_the_same_noise(realistic_settings):
     assert not np.allclose(logs[0]["cmd"], logs[1]["cmd"])  # different laws, different commands
 
 
+@pytest.mark.parametrize("R, T, dt", [(7.25, 0.3, 0.0013), (7.25, 0.05, 0.001), (30.0, 1.0, 0.001), (30.0, 0.5, 0.001)])
+def test_rate_limited_lag_is_exact_at_every_step(R, T, dt):
+    # tau_a' = clip((g - tau_a) / T, -R, R) from rest: a ramp at R until |g - tau_a| = R T, then exponential
+    g = 10.0
+    t1 = max((g - R * T) / R, 0.0)  # s, not a multiple of dt: the release falls inside a step (0: a plain lag)
+    a, out = 0.0, []
+    for _ in range(4000):
+        a = actuator_step(a, g, dt, math.inf, R, T)
+        out.append(a)
+    t = dt * np.arange(1, 4001)
+    exact = np.where(t <= t1, R * t, g - min(g, R * T) * np.exp(-(t - t1) / T))
+    np.testing.assert_allclose(out, exact, rtol=0, atol=1e-12)
+    assert np.all(np.diff(np.concatenate([[0.0], out])) <= R * dt * (1 + 1e-12))
+    # and downwards, from inside the limits towards a saturated command (target -22)
+    a, out = 20.0, []
+    for _ in range(4000):
+        a_next = actuator_step(a, -50.0, dt, 22.0, R, T)
+        assert -22.0 <= a_next <= a and a - a_next <= R * dt * (1 + 1e-12)
+        a = a_next
+        out.append(a)
+    t1 = max((42.0 - R * T) / R, 0.0)
+    exact = np.where(t <= t1, 20.0 - R * t, -22.0 + min(42.0, R * T) * np.exp(-(t - t1) / T))
+    np.testing.assert_allclose(out, exact, rtol=0, atol=1e-11)
+
+
 # ---------------------------------------------------------------------------
 # parameter sets and the realistic suite's plant / model
 # ---------------------------------------------------------------------------
@@ -253,9 +279,9 @@ def test_realistic_suite_runs_on_prestero2001_with_controllers_on_paper(tmp_path
     json.dumps(s, allow_nan=False)  # strict JSON
     from bench import harness
 
-    if "actuators" not in getattr(harness, "FEATURES", ()):  # until the harness integration lands, it says so
-        assert any("[actuators] not applied" in w for w in cfg["warnings"])
-        assert "[actuators] not applied" in capsys.readouterr().err
+    assert {"actuators", "noise"} <= harness.FEATURES  # applied: no "not applied" warning any more
+    assert not any("not applied" in w for w in cfg["warnings"])
+    assert "not applied" not in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------------------
@@ -418,3 +444,201 @@ def test_gains_file_errors_are_one_line_exit_2(tmp_path, capsys):
     assert main(["tune", "--case", "line", "--disturbance", "none", "--held-out", "none"]) == 2
     assert "also tuned on" in capsys.readouterr().err
     assert not out.exists()
+
+
+# ---------------------------------------------------------------------------
+# the integrated harness: both engine loops against the recipe
+# ---------------------------------------------------------------------------
+from bench.control import Controller  # noqa: E402
+from bench.harness import FEATURES, TRACE_COLUMNS, simulate, simulate_batch  # noqa: E402
+
+#: every actuator effect at once, on both channels: saturation, rate limit and lag
+HARSH = Actuators(tau_u_max=22.0, tau_r_max=4.83, tau_u_rate_max=30.0, tau_r_rate_max=7.25, lag_u=1.0, lag_r=0.1)
+CELLS = (("offset-line", "pulse"), ("circle", "sinusoidal"))
+
+
+def kernel_controllers() -> list[str]:
+    return [n for n in registry.controllers.names() if registry.controllers.get(n).kernel is not None]
+
+
+@pytest.mark.parametrize("name", kernel_controllers())
+def test_harness_equals_the_reference_loop_saturated_rate_limited_lagged_noisy(name, realistic_settings):
+    s = replace(realistic_settings, actuators=HARSH, duration=1.5)
+    cls = registry.controllers.get(name)
+    cases = [registry.cases.get(c) for c, _ in CELLS]
+    dists = [registry.disturbances.get(d) for _, d in CELLS]
+    runs = {engine: simulate_batch(cls(model=PAPER), cases, dists, PRESTERO2001, s, engine=engine)
+            for engine in ("numba", "numpy")}
+    for i, (case, dist) in enumerate(zip(cases, dists)):
+        ref = _reference_loop(cls(model=PAPER), case, dist, PRESTERO2001, s, 1.5)
+        fast, slow = runs["numba"][i], runs["numpy"][i]
+        assert (fast.engine, slow.engine, fast.status, slow.status) == ("numba", "numpy", "ok", "ok")
+        assert list(slow.trace) == list(TRACE_COLUMNS) + list(cls.signal_names)
+        for run, rtol in ((slow, 1e-12), (fast, 1e-9)):  # numpy: the recipe's own operations; numba: rounding
+            got_cmd = np.column_stack([run.trace["tau_u_cmd"], run.trace["tau_r_cmd"]])
+            got_applied = np.column_stack([run.trace["tau_u"], run.trace["tau_r"]])
+            for got, want in ((got_cmd, ref["cmd"]), (got_applied, ref["logged_applied"])):
+                np.testing.assert_allclose(got, want, rtol=rtol, atol=rtol * np.max(np.abs(want)))
+        # every effect really acted: saturated commands, applied control lagging and rate limited
+        assert np.max(np.abs(ref["cmd"][:, 1])) > HARSH.tau_r_max
+        assert not np.allclose(ref["cmd"], ref["logged_applied"])
+        for key in ("sat_n_u", "sat_n_r", "control_steps"):
+            assert fast.control_stats[key] == slow.control_stats[key], key
+        c = ref["cmd"][:-1]  # the K = 30 commands that advanced the run
+        assert slow.control_stats["control_steps"] == len(c) == 30
+        assert slow.control_stats["sat_n_u"] == np.sum(np.abs(c[:, 0]) > HARSH.tau_u_max)
+        assert slow.control_stats["sat_n_r"] == np.sum(np.abs(c[:, 1]) > HARSH.tau_r_max)
+        assert slow.control_stats["peak_tau_r"] == pytest.approx(np.max(np.abs(c[:, 1])), rel=1e-12)  # the command
+
+
+@pytest.mark.parametrize("control_period, log_rate", [(0.05, 20.0), (0.001, 1000.0)])
+def test_applied_control_never_exceeds_the_limit_in_harness_runs(control_period, log_rate, realistic_settings):
+    # the realistic suite's actuators, every controller, case and disturbance; at 1 kHz control
+    # and logging every plant step's applied value is in the trace
+    s = replace(realistic_settings, control_period=control_period, log_rate=log_rate,
+                duration=6.0 if control_period == 0.05 else 1.0)
+    act = s.actuators
+    cells = [(c, d) for c in ("line", "offset-line", "circle") for d in ("none", "pulse")]
+    seen_saturation = 0
+    for name in registry.controllers.names():
+        for r in simulate_batch(registry.controllers.get(name)(model=PAPER), [registry.cases.get(c) for c, _ in cells],
+                                [registry.disturbances.get(d) for _, d in cells], PRESTERO2001, s):
+            # a stopping row (a run that did not finish) holds the command that stopped it, never applied
+            tr = r.trace if r.status == "ok" else {k: v[:-1] for k, v in r.trace.items()}
+            assert np.all(np.abs(tr["tau_u"]) <= act.tau_u_max), (name, r.case)
+            assert np.all(np.abs(tr["tau_r"]) <= act.tau_r_max), (name, r.case)
+            # logged rows are control_period apart (the first row is one plant step after rest)
+            steps = np.diff(np.concatenate([[0.0], tr["tau_r"]]))
+            reach = act.tau_r_rate_max * (control_period if control_period > s.dt else s.dt)
+            assert np.all(np.abs(steps) <= reach * (1 + 1e-9)), (name, r.case)
+            seen_saturation += np.any(np.abs(tr["tau_r_cmd"]) > act.tau_r_max)
+    assert seen_saturation >= 12  # most laws ask for more than the fins give
+
+
+class Echo(Controller):
+    """Pass-through test law: logs the state it was given; ``tau_u = push``, ``tau_r = 0``."""
+
+    name = "echo"
+    signal_names = ("x_m", "y_m", "psi_m", "u_m", "v_m", "r_m")
+    push = 5.0
+
+    @staticmethod
+    def kernel(x, y, psi, u, v, r, x_d, y_d, x_d1, y_d1, x_d2, y_d2, x_d3, y_d3, push):
+        return push + 0.0 * x, 0.0 * x, x, y, psi, u, v, r, x != x
+
+    def kernel_args(self):
+        return np.array([self.push])
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_controller_sees_the_seeded_noise_and_every_controller_the_same(engine, realistic_settings):
+    s = replace(realistic_settings, actuators=Actuators(), duration=2.0)
+    cases = [registry.cases.get(c) for c in ("line", "offset-line")]
+    dists = [registry.disturbances.get(d) for d in ("none", "pulse")]
+
+    def seen_noise(push, settings=s, **kw):
+        law = Echo()
+        law.push = push
+        out = []
+        for r in simulate_batch(law, cases, dists, PAPER, settings, engine=engine, **kw):
+            assert r.status == "ok" and r.engine == engine
+            true = np.column_stack([r.trace[c] for c in ("x", "y", "psi", "u", "v", "r")])
+            out.append((np.column_stack([r.trace[c] for c in Echo.signal_names]) - true, true))
+        return out
+
+    slow, fast = seen_noise(5.0), seen_noise(-3.0)  # two laws: different trajectories
+    for i, ((n_a, x_a), (n_b, x_b)) in enumerate(zip(slow, fast)):
+        want = draw_noise(s.noise, 41, s.seed, cases[i].id, dists[i].id)  # 2 s at 20 Hz: rows 0 .. 40
+        np.testing.assert_allclose(n_a, want, rtol=0, atol=1e-12)  # what the law saw: the true state + N[k]
+        np.testing.assert_allclose(n_b, want, rtol=0, atol=1e-12)  # the same draws for the other law (CRN)
+        assert not np.allclose(x_a[:, 3], x_b[:, 3])
+    # deterministic for a seed; another seed, another realisation; a replicate index, another one
+    again = seen_noise(5.0)
+    assert all(np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) for a, b in zip(slow, again))
+    other = seen_noise(5.0, replace(s, seed=1))
+    assert not np.allclose(other[0][0], slow[0][0], atol=1e-6)
+    rep = seen_noise(5.0, noise_replicates=[3, None])
+    np.testing.assert_allclose(rep[0][0], draw_noise(s.noise, 41, s.seed, "line", "none", 3), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rep[1][0], slow[1][0], rtol=0, atol=0)
+    # the logged state, the reference, the metrics are the true ones: no noise on the logged state
+    np.testing.assert_array_equal(slow[0][1][0], cases[0].initial_state)
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_paper_setting_is_the_plain_zero_order_hold(engine):
+    # The default settings take neither the actuator nor the noise path. They equal, bit for bit:
+    # the paper suite's settings, the actuator path with limits no command reaches (the
+    # actuator then applies the command exactly), and the plain-ZOH recipe (ideal, no noise).
+    paper = resolve_suite("paper").simulation
+    assert paper.ideal and paper == SimSettings()
+    cases = [registry.cases.get(c) for c in ("line", "offset-line", "circle")]
+    dists = [registry.disturbances.get(d) for d in ("constant", "pulse", "sinusoidal")]
+    duration = 0.5 if engine == "numpy" else 6.0
+    far = Actuators(tau_u_max=1e300, tau_r_max=1e300)  # not ideal by its flag: runs the actuator every step
+    assert not far.is_ideal
+    runs = [simulate_batch(registry.controllers.get("smc")(), cases, dists, PAPER, replace(st, duration=duration),
+                           engine=engine) for st in (SimSettings(), paper, replace(SimSettings(), actuators=far))]
+    for default, *others in zip(*runs):
+        assert default.status == "ok"
+        for other in others:
+            assert list(other.trace) == list(default.trace)
+            for col in default.trace:
+                np.testing.assert_array_equal(other.trace[col], default.trace[col], err_msg=col)
+            assert other.control_stats == default.control_stats
+        np.testing.assert_array_equal(default.trace["tau_u_cmd"], default.trace["tau_u"])
+        np.testing.assert_array_equal(default.trace["tau_r_cmd"], default.trace["tau_r"])
+        assert default.control_stats["sat_n_u"] == default.control_stats["sat_n_r"] == 0
+    if engine == "numpy":  # and the recipe written out by hand, with ideal actuators and no noise
+        for i, r in enumerate(runs[0]):
+            ref = _reference_loop(registry.controllers.get("smc")(), cases[i], dists[i], PAPER,
+                                  SimSettings(log_rate=1000.0), duration)
+            np.testing.assert_array_equal(r.trace["tau_r"], ref["cmd"][::10, 1])
+            np.testing.assert_array_equal(r.trace["tau_u"], ref["logged_applied"][::10, 0])
+
+
+def test_saturation_fractions_in_the_metrics_table(tmp_path):
+    out = tmp_path / "runs"
+    assert "actuators" in FEATURES and "noise" in FEATURES
+    assert main(["run", "--suite", "realistic", "--controller", "smc", "--controller", "lqr", "--case", "circle",
+                 "--case", "line", "--disturbance", "none", "--duration", "4", "--out", str(out),
+                 "--no-recordings", "--no-report", "-q"]) == 0
+    import pandas as pd
+
+    df = pd.read_csv(out / "metrics.csv")
+    assert {"sat_frac_u", "sat_frac_r"} <= set(df.columns)
+    for row in df.itertuples():
+        trace, meta = read_trace(out / row.controller / row.case / row.disturbance / "trace.parquet")
+        stats, s = meta["control_stats"], meta["config"]["settings"]
+        K = stats["control_steps"]
+        assert K == round(row.t_end / s["control_period"])
+        assert row.sat_frac_r == pytest.approx(stats["sat_n_r"] / K, rel=1e-12)
+        assert row.sat_frac_r == pytest.approx(saturation_fraction_from_stats(stats["sat_n_r"], row.t_end,
+                                                                               s["control_period"]), rel=1e-12)
+        # logged at the control rate, the time-weighted fraction of the trace is the same number
+        fr = saturation_fractions({c: trace[c].to_numpy() for c in trace.columns}, s["actuators"])
+        assert (row.sat_frac_u, row.sat_frac_r) == (pytest.approx(fr["sat_frac_u"]), pytest.approx(fr["sat_frac_r"]))
+        assert np.all(np.abs(trace["tau_r"]) <= 4.83)
+    assert df.set_index(["controller", "case"]).loc[("smc", "circle"), "sat_frac_r"] > 0.5
+    # the ideal paper settings: no limit, never saturated
+    ideal = simulate(registry.controllers.get("smc")(), registry.cases.get("line"), registry.disturbances.get("none"),
+                     settings=SimSettings(duration=0.5), metrics=True)
+    assert (ideal.metrics["sat_frac_u"], ideal.metrics["sat_frac_r"]) == (0.0, 0.0)
+
+
+def test_noise_replicates_must_match_the_batch():
+    with pytest.raises(ValueError, match="noise_replicates: found 2 elements, expected 1"):
+        simulate_batch(Echo(), [registry.cases.get("line")], [registry.disturbances.get("none")],
+                       settings=SimSettings(duration=0.1, noise=Noise(std_x=0.1)), noise_replicates=[0, 1])
+
+
+def test_sinks_group_the_commanded_control_with_the_applied():
+    from bench.mcap_io import channel_layout
+    from bench.recordings import plot_series
+
+    layout = channel_layout([*TRACE_COLUMNS, "u_d", "e_u", "b"])
+    assert layout["control"] == ["tau_u", "tau_r", "tau_u_cmd", "tau_r_cmd"] and "tau_u_cmd" not in layout["law"]
+    t = np.linspace(0, 1, 5)
+    trace = {"t": t, "tau_u": np.full(5, 22.0), "tau_u_cmd": np.full(5, 80.0), "tau_r": t, "tau_r_cmd": t.copy()}
+    series = plot_series(trace)
+    assert list(series["control/tau_u"]) == ["tau_u", "tau_u_cmd"]  # saturated: both drawn
+    assert list(series["control/tau_r"]) == ["tau_r"]  # equal (ideal): the applied one only
