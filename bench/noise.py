@@ -22,19 +22,23 @@ luck. The standard normals do not depend on the standard deviations either
 Row ``k`` is always control sample ``k`` (the generator fills rows in order),
 so a shorter run sees the first rows of a longer one.
 
-Semantics in the harness (the contract for the engine integration)
--------------------------------------------------------------------
+Semantics in the harness (:mod:`bench.engine`, both loops)
+----------------------------------------------------------
 Before the loop, per batch element ``i``:
 ``N[i] = draw_noise(noise, n_ctrl + 1, settings.seed, case.id, disturbance.id)``
 (shape ``(n_ctrl + 1, 6)``; for a batch, :func:`draw_noise_batch`, shape
-``(B, n_ctrl + 1, 6)``, 8 bytes x 6 x samples per run: 29 KB for 30 s at 20 Hz).
-At control step ``k`` the controller (and only the controller) gets
-``measure(x, y, psi, u, v, r, *N[i, k])``; the reference, the disturbance,
-the end-of-run rules (position error, non-finite state), the metrics and the
-logged states use the true state. The controller's integrators advance on what
-it computed from the measurement. Nothing extra is logged: the measurement of
-logged row ``k`` is the true row plus ``N[i, k]``, reproducible from the logged
-seed, case and disturbance.
+``(B, n_ctrl + 1, 6)``, 8 bytes x 6 x samples per run: 29 KB for 30 s at 20 Hz,
+1.4 MB at 1 kHz), only when some standard deviation is positive (no array, no
+cost, otherwise). At control step ``k`` the controller (and only the
+controller) gets ``measure(x, y, psi, u, v, r, *N[i, k])``; the reference, the
+disturbance, the end-of-run rules (position error, non-finite state), the
+metrics and the logged states use the true state. The controller's integrators
+advance on what it computed from the measurement, and its logged signals are
+what it computed from it. Nothing extra is logged: the measurement of logged
+row ``k`` is the true row plus ``N[i, k]``, reproducible from the logged seed,
+case and disturbance. ``simulate_batch(..., noise_replicates=...)`` adds a
+replicate index to the key (repeated draws of one cell; logged as
+``config["noise_replicate"]``).
 
 :func:`measure` is elementwise and compiles under ``numba.njit``.
 """
