@@ -5,11 +5,21 @@ defines ``add_arguments(parser)`` and ``run(args) -> int``. Bad input (a
 malformed scenario, an unknown name, a bad option value) prints one line
 ``bench: error: ...`` to stderr and exits with status 2 before anything is
 written.
+
+Run as the ``bench`` command (``main()`` without ``argv``) the process tunes
+Python's cyclic garbage collector, which changes nothing but the time: a
+higher first threshold (:data:`GC_THRESHOLDS`: the imports create ~150,000
+long-lived objects, python-control's alone ~86,000, and each of the 4-5 full
+collections they triggered re-examined them all, 0.2-0.4 s in all), and a
+final ``gc.freeze()``, so the interpreter's exit does not collect what it is
+about to free anyway (0.3-0.4 s). Called from Python (``main([...])``) it
+leaves the collector alone.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import sys
 
@@ -60,8 +70,22 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+#: ``gc.set_threshold`` of the ``bench`` process (Python's default: 700, 10, 10)
+GC_THRESHOLDS = (50_000, 20, 20)
+
+
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
+    entry = argv is None  # the `bench` command itself, not a call from Python
+    if entry:
+        gc.set_threshold(*GC_THRESHOLDS)
+    try:
+        return _main(sys.argv[1:] if entry else list(argv))
+    finally:
+        if entry:  # the process ends next: its objects need no collection on the way out
+            gc.freeze()
+
+
+def _main(argv: list[str]) -> int:
     command = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(command if command in COMMANDS else None)
     args = parser.parse_args(argv)

@@ -302,20 +302,41 @@ def run(args: argparse.Namespace) -> int:
     for w in dict.fromkeys(w for ws in plan.warnings.values() for w in ws):
         print(f"warning: {w}", file=sys.stderr)
     controllers, cases, disturbances, params, settings = plan
-    t0 = time.perf_counter()
-    results = run_plan(controllers, cases, disturbances, params, settings, progress=not args.quiet,
-                       model=plan.model, gains=plan.gains, warnings=plan.warnings)
-    if plan.suite is not None:  # which claims apply travels with every run (bench check, the report)
-        for r in results:
-            r.config["suite"] = {"id": plan.suite.id, "claims": list(plan.suite.claim_ids())}
-    _write(results, controllers, args.out, recordings=not args.no_recordings,
-           argv=getattr(args, "argv", None) or list(sys.argv), started=started)
-    if plan.matrix and not args.no_report:
-        from bench.report import write_report
+    report = plan.matrix and not args.no_report
+    renderer = pairs = None
+    if report:
+        from bench.figures import CellRenderer, auto_workers
 
-        write_report(args.out, args.reports_dir)
+        workers = auto_workers(len(cases) * len(disturbances))
+        if workers > 1:  # the figures' worker processes start now: their start-up overlaps the simulation
+            renderer = CellRenderer(workers)
+    try:
+        t0 = time.perf_counter()
+        results = run_plan(controllers, cases, disturbances, params, settings, progress=not args.quiet,
+                           model=plan.model, gains=plan.gains, warnings=plan.warnings)
+        if plan.suite is not None:  # which claims apply travels with every run (bench check, the report)
+            for r in results:
+                r.config["suite"] = {"id": plan.suite.id, "claims": list(plan.suite.claim_ids())}
+        if report:  # the report is made from memory, from what the trace files will hold (not read back)
+            from bench.traces import stored_pair
+
+            units = {cls.name: getattr(cls, "signal_units", {}) for cls in controllers}
+            pairs = [stored_pair(r, units.get(r.controller)) for r in results]
+            if renderer is not None:  # the figures are drawn while this process writes the logs
+                from bench.figures import runs_from_pairs
+
+                renderer.submit(runs_from_pairs(pairs), args.reports_dir, df=metrics_table(pairs))
+        _write(results, controllers, args.out, recordings=not args.no_recordings,
+               argv=getattr(args, "argv", None) or list(sys.argv), started=started)
+        if report:
+            from bench.report import write_report
+
+            write_report(args.out, args.reports_dir, renderer=renderer, runs=pairs)
+    finally:
+        if renderer is not None:
+            renderer.close()
     print(_summary(results, time.perf_counter() - t0))
-    print(f"results in {args.out}" + ("" if not plan.matrix or args.no_report else f", report in {args.reports_dir}"))
+    print(f"results in {args.out}" + ("" if not report else f", report in {args.reports_dir}"))
     if plan.matrix:
         claims, sid = plan.suite.claim_ids(), plan.suite.id
         if not claims:

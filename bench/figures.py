@@ -52,6 +52,16 @@ no GUI backend is touched and the global backend is left alone), inside
 ``metadata={"Software": None}`` (the Agg PNG writer stores no date), so the
 same results folder gives byte-identical PNGs with the same matplotlib.
 
+Speed: :func:`render_cell` (what :func:`write_figures` and its worker
+processes call) draws each kind on one :class:`~matplotlib.figure.Figure`
+per process and thread, reused from cell to cell: the figure is emptied of
+the previous cell's artists and its axes put back in their fresh state
+(linear scale, no data limits, autoscaling on), so the axes, their ticks
+and the renderer's caches are built once, not 60 times; each PNG is still a
+function of its cell's runs alone (byte-identical to a figure built afresh
+by :func:`build_figure`). matplotlib itself is imported on first use, so
+importing this module (for its names and labels) stays cheap.
+
 Sizes: :data:`FIGURE_SIZES` (inches) at :data:`DPI`; :func:`figure_pixels`
 gives the PNG's width x height in pixels.
 """
@@ -60,30 +70,29 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Mapping, Sequence
+import threading
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import matplotlib
-import matplotlib.patches
-import matplotlib.style
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.colors import LogNorm
-from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
 
 from bench.atomic import atomic_path
 
+if TYPE_CHECKING:  # matplotlib is imported where it is used (see "Speed" above)
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
 __all__ = [
     "CASE_ORDER", "CONTROLLER_COLOURS", "DISTURBANCE_ORDER", "DPI", "FIGURE_BUILDERS", "FIGURE_SIZES", "KINDS",
-    "SUMMARY_NAME", "Run", "auto_workers", "build_figure", "case_label", "case_order", "cell_figure_name",
-    "control_scale", "controller_order", "controls_figure", "disturbance_label", "disturbance_order", "figure_pixels",
-    "group_cells", "paper_figure", "paper_figure_text", "path_figure", "position_errors_figure", "render_cell",
-    "runs_from_pairs", "save_figure", "summary_figure", "velocities_figure", "velocity_errors_figure",
-    "write_figures",
+    "SUMMARY_NAME", "CellRenderer", "Run", "auto_workers", "build_figure", "case_label", "case_order",
+    "cell_figure_name", "control_scale", "controller_order", "controls_figure", "cpu_count", "disturbance_label",
+    "disturbance_order", "figure_pixels", "group_cells", "paper_figure", "paper_figure_text", "path_figure",
+    "position_errors_figure", "render_cell", "runs_from_pairs", "save_figure", "summary_figure", "velocities_figure",
+    "velocity_errors_figure", "write_figures",
 ]
 
 CASE_ORDER = ("line", "offset-line", "circle")
@@ -315,8 +324,21 @@ def figure_pixels(kind: str) -> tuple[int, int]:
 MARGINS = {"left": 0.78, "right": 0.18, "top": 0.62, "bottom": 1.02}
 
 
+@contextmanager
+def _style(extra: Mapping[str, Any] | None = None) -> Iterator[None]:
+    """The fixed drawing style: matplotlib's defaults plus :data:`STYLE` (and ``extra``)."""
+    import matplotlib
+    import matplotlib.style
+
+    with matplotlib.style.context("default"), matplotlib.rc_context(STYLE if extra is None else STYLE | extra):
+        yield
+
+
 def _new_figure(kind: str) -> Figure:
     """An Agg figure of the kind's size with fixed margins (no layout engine: fast and stable)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     w, h = FIGURE_SIZES[kind]
     fig = Figure(figsize=(w, h), dpi=DPI)
     FigureCanvasAgg(fig)  # Agg, explicitly: never a GUI backend
@@ -370,6 +392,8 @@ def _plot_run(ax, run: Run, x: np.ndarray, y: np.ndarray, colour: str, gid: str,
 
 
 def _legend(fig: Figure, runs: Sequence[Run], extra: Sequence[Line2D] = (), reference: bool = False) -> None:
+    from matplotlib.lines import Line2D
+
     names = [r.controller for r in runs]
     handles = []
     if reference:
@@ -416,14 +440,18 @@ def _ylabel(ax, name: str) -> None:
     ax.set_ylabel(f"{sym} ({unit})")
 
 
-def path_figure(runs: Sequence[Run]) -> Figure:
+def path_figure(runs: Sequence[Run], fig: Figure | None = None) -> Figure:
     """Actual vs desired paths in the x-y plane (paper Figs 3, 8, 13; cf. 18, 22, 26).
 
     Lines (``gid``): ``reference/path`` (``x_d, y_d`` of the longest run), then
-    ``<controller>/path`` (``x, y``) per run.
+    ``<controller>/path`` (``x, y``) per run. ``fig``: an emptied figure of this
+    kind to draw on again (:func:`_empty_figure`), else a new one.
     """
-    fig = _new_figure("path")
-    ax = fig.add_subplot()
+    if fig is None:
+        fig = _new_figure("path")
+        ax = fig.add_subplot()
+    else:
+        (ax,) = fig.axes
     names = [r.controller for r in runs]
     ref = max(runs, key=lambda r: len(r.col("t")))
     ax.plot(ref.col("x_d"), ref.col("y_d"), gid="reference/path", label="reference", zorder=3, **REFERENCE_STYLE)
@@ -472,9 +500,14 @@ def _path_limits(ax, ref: Run, runs: Sequence[Run]) -> None:
 
 
 def _signals_figure(kind: str, runs: Sequence[Run], names: Sequence[str],
-                    desired: Mapping[str, str] | None = None) -> Figure:
-    fig = _new_figure(kind)
-    axes = _time_axes(fig, len(names))
+                    desired: Mapping[str, str] | None = None, fig: Figure | None = None) -> Figure:
+    from matplotlib.lines import Line2D
+
+    if fig is None:
+        fig = _new_figure(kind)
+        axes = _time_axes(fig, len(names))
+    else:
+        axes = list(fig.axes)
     controllers = [r.controller for r in runs]
     desired = desired or {}
     for ax, name in zip(axes, names):
@@ -496,25 +529,25 @@ def _signals_figure(kind: str, runs: Sequence[Run], names: Sequence[str],
     return fig
 
 
-def position_errors_figure(runs: Sequence[Run]) -> Figure:
+def position_errors_figure(runs: Sequence[Run], fig: Figure | None = None) -> Figure:
     """``x_e``, ``y_e`` vs time (paper Figs 4, 9, 14; cf. 19, 23, 27). Lines ``<controller>/x_e``, ``/y_e``."""
-    fig = _signals_figure("position-errors", runs, ("x_e", "y_e"))
+    fig = _signals_figure("position-errors", runs, ("x_e", "y_e"), fig=fig)
     for ax in fig.axes:
         ax.axhline(0.0, color="black", linewidth=0.6, gid="zero")
     return fig
 
 
-def velocities_figure(runs: Sequence[Run]) -> Figure:
+def velocities_figure(runs: Sequence[Run], fig: Figure | None = None) -> Figure:
     """``u, v, r`` vs time with the desired ``u_d, v_d`` dashed (paper Figs 5, 10, 15).
 
     Lines per run: ``<controller>/u``, ``<controller>/u_d``, ``/v``, ``/v_d``, ``/r``.
     """
-    return _signals_figure("velocities", runs, ("u", "v", "r"), desired={"u": "u_d", "v": "v_d"})
+    return _signals_figure("velocities", runs, ("u", "v", "r"), desired={"u": "u_d", "v": "v_d"}, fig=fig)
 
 
-def velocity_errors_figure(runs: Sequence[Run]) -> Figure:
+def velocity_errors_figure(runs: Sequence[Run], fig: Figure | None = None) -> Figure:
     """``e_u``, ``e_v`` vs time (paper Figs 6, 11, 16; cf. 20, 24, 28). Lines ``<controller>/e_u``, ``/e_v``."""
-    fig = _signals_figure("velocity-errors", runs, ("e_u", "e_v"))
+    fig = _signals_figure("velocity-errors", runs, ("e_u", "e_v"), fig=fig)
     for ax in fig.axes:
         ax.axhline(0.0, color="black", linewidth=0.6, gid="zero")
     return fig
@@ -552,13 +585,13 @@ def control_scale(arrays: Sequence[np.ndarray]) -> float | None:
     return _nice_up(p_typ)
 
 
-def controls_figure(runs: Sequence[Run]) -> Figure:
+def controls_figure(runs: Sequence[Run], fig: Figure | None = None) -> Figure:
     """``tau_u`` (N), ``tau_r`` (N m) vs time (paper Figs 7, 12, 17; cf. 21, 25, 29).
 
     Lines ``<controller>/tau_u``, ``/tau_r``. The y-axis goes symlog when one
     run's peak dwarfs the others' (see :func:`control_scale`).
     """
-    fig = _signals_figure("controls", runs, ("tau_u", "tau_r"))
+    fig = _signals_figure("controls", runs, ("tau_u", "tau_r"), fig=fig)
     for ax, name in zip(fig.axes, ("tau_u", "tau_r")):
         lin = control_scale([r.col(name) for r in runs])
         if lin is not None:
@@ -588,8 +621,50 @@ def build_figure(kind: str, runs: Sequence[Run]) -> Figure:
         raise ValueError(f"kind: found {kind!r}, expected one of {', '.join(KINDS)}")
     runs = list(runs)
     _cell(runs)  # one case x disturbance, or a ValueError saying so
-    with matplotlib.style.context("default"), matplotlib.rc_context(STYLE):
+    with _style():
         return FIGURE_BUILDERS[kind](runs)
+
+
+def _empty_figure(fig: Figure) -> Figure:
+    """``fig`` emptied for the next cell: as :func:`_new_figure` and the axes setup left it.
+
+    Removes the artists a builder adds (lines, texts, legends, the title) and
+    puts each axes' state a builder changes back to its fresh value: linear
+    y scale, no data limits, autoscaling on (the builders set the limits they
+    fix, the margins and labels they set are the same for every cell of a
+    kind). The axes, their ticks and the canvas' renderer are kept: building
+    those is most of the cost of a figure.
+    """
+    from matplotlib.transforms import Bbox
+
+    for legend in list(fig.legends):
+        legend.remove()
+    for text in list(fig.texts):  # the suptitle
+        text.remove()
+    for ax in fig.axes:
+        for artist in [*ax.lines, *ax.texts, *ax.patches, *ax.collections, *ax.images]:
+            artist.remove()
+        if ax.get_yscale() != "linear":
+            ax.set_yscale("linear")
+        ax.dataLim = Bbox.null()
+        ax.ignore_existing_data_limits = True
+        ax.set_autoscale_on(True)
+    return fig
+
+
+_REUSED = threading.local()  #: per thread: kind -> the figure last drawn for that kind
+
+
+def _draw_cell_figure(kind: str, runs: Sequence[Run]) -> Figure:
+    """The figure ``kind`` of one cell, drawn on this thread's figure of that kind (a new one the first time).
+
+    Call inside :func:`_style`. The figure is only valid until the next call for the same kind.
+    """
+    figures = _REUSED.__dict__.setdefault("figures", {})
+    fig = figures.pop(kind, None)
+    fig = FIGURE_BUILDERS[kind](runs, fig=None if fig is None else _empty_figure(fig))
+    figures[kind] = fig  # kept only once built without error
+    return fig
 
 
 # ---------------------------------------------------------------------------
@@ -603,7 +678,13 @@ def summary_figure(df, metric: str = "ss_rms_error", unit: str = "m",
     (``ax.images[0]``) holds the values, NaN where a run is missing or did not
     finish; such cells are hatched grey and say the status and end time.
     """
-    with matplotlib.style.context("default"), matplotlib.rc_context(STYLE | {"axes.grid": False}):
+    import matplotlib
+    import matplotlib.patches
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import LogNorm
+    from matplotlib.figure import Figure
+
+    with _style({"axes.grid": False}):
         controllers = controller_order(df["controller"])
         cases = case_order(df["case"])
         dists = disturbance_order(df["disturbance"])
@@ -664,39 +745,51 @@ def summary_figure(df, metric: str = "ss_rms_error", unit: str = "m",
 # ---------------------------------------------------------------------------
 # saving
 # ---------------------------------------------------------------------------
-def save_figure(fig: Figure, path: str | Path) -> Path:
-    """Write ``fig`` as PNG at :data:`DPI`, atomically, without metadata (deterministic bytes)."""
-    path = Path(path)
-    with matplotlib.style.context("default"), matplotlib.rc_context(STYLE):
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=DPI, metadata={"Software": None})
+def _save(fig: Figure, path: Path) -> Path:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=DPI, metadata={"Software": None})
     return path
 
 
+def save_figure(fig: Figure, path: str | Path) -> Path:
+    """Write ``fig`` as PNG at :data:`DPI`, atomically, without metadata (deterministic bytes)."""
+    with _style():
+        return _save(fig, Path(path))
+
+
 def render_cell(runs: Sequence[Run], figures_dir: str | Path) -> list[Path]:
-    """Build and save the five figures of one case x disturbance; returns their paths."""
+    """Build and save the five figures of one case x disturbance; returns their paths.
+
+    The bytes are those of :func:`save_figure` of :func:`build_figure`; the
+    figures are drawn on this thread's reused figures (see "Speed" above).
+    """
+    runs = list(runs)
     case, dist, _, _ = _cell(runs)
     out = []
-    for kind in KINDS:
-        fig = build_figure(kind, runs)
-        out.append(save_figure(fig, Path(figures_dir) / cell_figure_name(case, dist, kind)))
+    with _style():
+        for kind in KINDS:
+            fig = _draw_cell_figure(kind, runs)
+            out.append(_save(fig, Path(figures_dir) / cell_figure_name(case, dist, kind)))
     return out
 
 
-def auto_workers(n_cells: int) -> int:
-    """Processes worth starting for ``n_cells``: the idle CPUs (CPU count minus the 1-minute load), at most one a cell.
+def cpu_count() -> int:
+    """The CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except (AttributeError, OSError):  # pragma: no cover - not on Linux
+        return os.cpu_count() or 1
 
-    A worker costs about a second of imports, and a pool on busy CPUs is
-    slower than rendering in this process, so fewer than 2 idle CPUs mean 1.
+
+def auto_workers(n_cells: int) -> int:
+    """Processes worth starting for ``n_cells``: one per CPU (at most 4), at most one a cell; 1 on one CPU.
+
+    A worker costs ~0.6 s of CPU to start (imports, fonts) and then draws a
+    cell in ~0.4 s, so from 2 CPUs on a pool pays for the 12 cells of the
+    matrix, even when other work shares the CPUs (it takes a larger share).
     The choice changes the time taken, never the files.
     """
-    cpus = os.cpu_count() or 1
-    try:
-        idle = cpus - os.getloadavg()[0]
-    except OSError:  # pragma: no cover - no load average on this platform
-        idle = cpus
-    workers = min(cpus, n_cells, int(idle + 0.5))
-    return workers if workers >= 2 else 1
+    return max(1, min(cpu_count(), n_cells, 4))
 
 
 def _render_cell_runs(runs: Sequence[Run], figures_dir: str) -> list[str]:
@@ -704,16 +797,112 @@ def _render_cell_runs(runs: Sequence[Run], figures_dir: str) -> list[str]:
     return [str(p) for p in render_cell(runs, figures_dir)]
 
 
+def _render_summary(df, path: str) -> str:
+    """Worker: the summary heat map of the metrics table ``df``."""
+    return str(save_figure(summary_figure(df), path))
+
+
+def _worker_init() -> None:
+    """Each worker process, once: matplotlib imported, fonts and mathtext loaded, before the first cell arrives.
+
+    The collector is tuned as in the ``bench`` process (see :mod:`bench.cli`):
+    a spawned worker ends with a full interpreter shutdown, which would
+    otherwise collect all of matplotlib's objects on the way out (~0.2 s that
+    :meth:`CellRenderer.close` waits for).
+    """
+    import atexit
+    import gc
+
+    from bench.cli import GC_THRESHOLDS
+
+    gc.set_threshold(*GC_THRESHOLDS)
+    atexit.register(gc.freeze)
+    with _style():
+        fig = _new_figure("path")
+        ax = fig.add_subplot()
+        ax.set_ylabel(r"$\tau_u$ (N)")
+        fig.canvas.draw()
+
+
+def _ready() -> bool:
+    return True
+
+
+class CellRenderer:
+    """Worker processes (``spawn``) that render cells' figures, started before the runs exist.
+
+    ``bench run`` starts one before simulating, so the workers' start-up
+    (imports, fonts) overlaps the simulation, hands it the runs from memory
+    as soon as they are simulated (:meth:`submit`), and lets
+    :func:`write_figures` collect the files after the logs are written: the
+    figures are drawn while the logs are written. The files are those of
+    :func:`render_cell` in this process (see :func:`write_figures`). Use as
+    a context manager, or call :meth:`close`.
+    """
+
+    def __init__(self, workers: int = 2):
+        import multiprocessing
+
+        self.workers = max(1, int(workers))
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=_worker_init)
+        self._pool.submit(_ready)  # the first task starts every worker (spawn): they warm up now
+        self._cells: dict[tuple[str, str], Any] = {}  # (case, disturbance) -> future of its files
+        self._summary = None  # future of the summary's file
+
+    def submit(self, runs: Iterable[Run], reports_dir: str | Path, df=None) -> None:
+        """Start rendering the cells of ``runs`` (:class:`Run`) under ``<reports_dir>/figures/``.
+
+        With ``df``, the metrics table of these runs, the summary heat map too
+        (first: it is the longest figure, and would otherwise be drawn last,
+        by one worker while the others wait).
+        """
+        figures_dir = Path(reports_dir) / "figures"
+        if df is not None and len(df):
+            self.summary(df, figures_dir / SUMMARY_NAME)
+        for key, cell in group_cells(runs).items():
+            self._cells[key] = self._pool.submit(_render_cell_runs, cell, str(figures_dir))
+
+    @property
+    def submitted(self) -> bool:
+        return bool(self._cells)
+
+    def summary(self, df, path: str | Path):
+        """The summary heat map of ``df`` at ``path``: its future, started unless :meth:`submit` already did."""
+        if self._summary is None:
+            self._summary = self._pool.submit(_render_summary, df, str(path))
+        return self._summary
+
+    def cells(self) -> dict[tuple[str, str], dict[str, Path]]:
+        """The submitted cells' files, in paper order, once all are written (a worker's error is raised here)."""
+        cases = case_order(c for c, _ in self._cells)
+        dists = disturbance_order(d for _, d in self._cells)
+        order = sorted(self._cells, key=lambda k: (cases.index(k[0]), dists.index(k[1])))
+        return {k: dict(zip(KINDS, map(Path, self._cells[k].result()))) for k in order}
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self) -> CellRenderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def write_figures(runs: str | Path | Iterable[Run] | Iterable[tuple[Any, Mapping[str, Any]]],
-                  reports_dir: str | Path, df=None, workers: int | None = None, prune: bool = True) -> dict[str, Any]:
+                  reports_dir: str | Path, df=None, workers: int | None = None, prune: bool = True,
+                  renderer: CellRenderer | None = None) -> dict[str, Any]:
     """Render every figure of a results folder under ``<reports_dir>/figures/``.
 
     ``runs`` is the results folder, or its runs already loaded (``(trace,
     summary)`` pairs from :func:`bench.results.load_runs`, or :class:`Run`).
     The 5 figures of each case x disturbance are rendered by a pool of
-    ``workers`` processes (default :func:`auto_workers`: the idle CPUs, at
-    most one per cell; ``workers=1`` renders in this process). Each file depends only on its
-    cell's runs and is drawn in the fixed style, so the bytes are the same
+    ``workers`` processes (default :func:`auto_workers`: one per CPU, at
+    most one per cell; ``workers=1`` renders in this process), or by
+    ``renderer``'s processes (the cells it was already given by
+    :meth:`CellRenderer.submit`, else these runs). Each file depends only on
+    its cell's runs and is drawn in the fixed style, so the bytes are the same
     whatever the parallelism. ``df`` is the metrics table for the summary
     figure (computed if not given). With ``prune``, PNGs in ``figures/`` that
     this call did not write (cells no longer in the results folder) are
@@ -737,21 +926,28 @@ def write_figures(runs: str | Path | Iterable[Run] | Iterable[tuple[Any, Mapping
         if runs and not isinstance(runs[0], Run):
             pairs, runs = runs, runs_from_pairs(runs)
     figures_dir = Path(reports_dir) / "figures"
-    cells = group_cells(runs)
-    order = list(cells)
-    n = len(order)
-    workers = auto_workers(n) if workers is None else max(1, min(workers, n))
-    if workers > 1:
-        import multiprocessing
-
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            done = list(pool.map(_render_cell_runs, [cells[k] for k in order], [str(figures_dir)] * n))
-    else:
-        done = [_render_cell_runs(cells[k], str(figures_dir)) for k in order]
-    out_cells = {k: dict(zip(KINDS, map(Path, files))) for k, files in zip(order, done)}
     if df is None:
         df = metrics_table(pairs if pairs is not None else ((r.columns, r.summary) for r in runs))
-    summary = save_figure(summary_figure(df), figures_dir / SUMMARY_NAME) if len(df) else None
+    own = None
+    if renderer is None:
+        n = len(group_cells(runs))
+        workers = auto_workers(n) if workers is None else max(1, min(workers, n))
+        if workers > 1:
+            renderer = own = CellRenderer(workers)
+    try:
+        if renderer is not None:
+            if not renderer.submitted:
+                renderer.submit(runs, reports_dir, df=df)
+            summary_job = renderer.summary(df, figures_dir / SUMMARY_NAME) if len(df) else None
+            out_cells = renderer.cells()
+            summary = Path(summary_job.result()) if summary_job is not None else None
+        else:
+            cells = group_cells(runs)
+            out_cells = {k: dict(zip(KINDS, render_cell(cell, figures_dir))) for k, cell in cells.items()}
+            summary = save_figure(summary_figure(df), figures_dir / SUMMARY_NAME) if len(df) else None
+    finally:
+        if own is not None:
+            own.close()
     if prune and figures_dir.is_dir():
         keep = {p for files in out_cells.values() for p in files.values()} | ({summary} if summary else set())
         for stale in figures_dir.glob("*.png"):

@@ -22,7 +22,7 @@ import pandas as pd
 
 from bench.atomic import atomic_write_text
 from bench.metrics import METRIC_UNITS
-from bench.results import load_runs, metrics_table
+from bench.results import load_runs, metrics_table, sort_runs
 
 __all__ = ["add_arguments", "format_number", "metrics_markdown", "run", "write_report"]
 
@@ -63,24 +63,29 @@ def metrics_markdown(df: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def write_report(runs_dir: str | Path, reports_dir: str | Path, workers: int | None = None) -> list[Path]:
+def write_report(runs_dir: str | Path, reports_dir: str | Path, workers: int | None = None,
+                 renderer=None, runs=None) -> list[Path]:
     """Write the report of ``runs_dir`` into ``reports_dir``; returns the files written.
 
     ``metrics.md``; the figures under ``figures/`` (:func:`bench.figures.write_figures`,
-    ``workers`` processes); a copy of the results folder's ``manifest.json`` when
-    there is one; and the page ``README.md`` (:mod:`bench.report_page`) linking them.
+    ``workers`` processes, or ``renderer``'s, a :class:`bench.figures.CellRenderer`
+    that may already be drawing them); a copy of the results folder's ``manifest.json``
+    when there is one; and the page ``README.md`` (:mod:`bench.report_page`) linking them.
+    ``runs``: the folder's runs already in memory, ``(trace, summary)`` pairs equal
+    to what :func:`bench.results.load_runs` reads back (``bench run`` passes them,
+    :func:`bench.traces.stored_pair`); by default they are read from ``runs_dir``.
     """
     from bench.claims import judge_claims
     from bench.figures import write_figures
     from bench.report_page import copy_manifest, readme_markdown
 
-    runs = load_runs(runs_dir)
+    runs = load_runs(runs_dir) if runs is None else sort_runs(runs)
     df = metrics_table(runs)
     reports_dir = Path(reports_dir)
     path = reports_dir / "metrics.md"
     atomic_write_text(path, metrics_markdown(df))
     written = [path]
-    figures = write_figures(runs, reports_dir, df=df, workers=workers)
+    figures = write_figures(runs, reports_dir, df=df, workers=workers, renderer=renderer)
     written += [p for files in figures["cells"].values() for p in files.values()]
     if figures["summary"] is not None:
         written.append(figures["summary"])

@@ -17,9 +17,9 @@ import pandas as pd
 
 from bench.atomic import atomic_path
 from bench.metrics import IDENTITY_COLUMNS, METRIC_COLUMNS, run_metrics
-from bench.traces import TRACE_NAME, read_trace
+from bench.traces import TRACE_NAME, read_trace, run_dir
 
-__all__ = ["NOTE_COLUMNS", "load_runs", "metrics_table", "read_metrics", "run_warnings", "write_metrics"]
+__all__ = ["NOTE_COLUMNS", "load_runs", "metrics_table", "read_metrics", "run_warnings", "sort_runs", "write_metrics"]
 
 METRICS_CSV = "metrics.csv"
 METRICS_PARQUET = "metrics.parquet"
@@ -72,3 +72,9 @@ def load_runs(out: str | Path) -> list[tuple[pd.DataFrame, dict[str, Any]]]:
     """Every ``<controller>/<case>/<disturbance>/trace.parquet`` under ``out``, sorted."""
     paths = sorted(Path(out).glob(f"*/*/*/{TRACE_NAME}"))
     return [read_trace(p) for p in paths]
+
+
+def sort_runs(pairs: Iterable[tuple[Any, Mapping[str, Any]]]) -> list[tuple[Any, Mapping[str, Any]]]:
+    """``(trace, summary)`` pairs in :func:`load_runs`' order (by their trace files' paths)."""
+    key = lambda p: run_dir("", p[1]["controller"], p[1]["case"], p[1]["disturbance"]) / TRACE_NAME  # noqa: E731
+    return sorted(pairs, key=key)

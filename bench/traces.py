@@ -26,7 +26,7 @@ import pyarrow.parquet as pq
 from bench.atomic import atomic_path
 from bench.harness import TRACE_UNITS, RunResult
 
-__all__ = ["META_KEY", "read_trace", "run_dir", "run_summary", "trace_frame", "write_trace"]
+__all__ = ["META_KEY", "read_trace", "run_dir", "run_summary", "stored_pair", "trace_frame", "write_trace"]
 
 META_KEY = b"auv_bench"
 TRACE_NAME = "trace.parquet"
@@ -52,6 +52,23 @@ def run_summary(result: RunResult, controller_units: dict[str, str] | None = Non
     }
 
 
+def _metadata(result: RunResult, controller_units: dict[str, str] | None = None) -> bytes:
+    """The trace file's ``auv_bench`` metadata: :func:`run_summary` as JSON."""
+    return json.dumps(run_summary(result, controller_units), sort_keys=True, default=float).encode()
+
+
+def stored_pair(result: RunResult, controller_units: dict[str, str] | None = None) -> tuple[dict[str, np.ndarray],
+                                                                                             dict[str, Any]]:
+    """The ``(trace, summary)`` :func:`read_trace` will give back for this run, from memory.
+
+    The columns as the float arrays the file stores, the summary through the
+    same JSON encoding (lists for tuples, floats for numpy scalars), so what
+    is computed from it (the figures) equals what is computed from the file.
+    """
+    return ({k: np.asarray(v, dtype=float) for k, v in result.trace.items()},
+            json.loads(_metadata(result, controller_units)))
+
+
 def trace_frame(result: RunResult) -> pd.DataFrame:
     return pd.DataFrame({k: np.asarray(v, dtype=float) for k, v in result.trace.items()})
 
@@ -60,8 +77,7 @@ def write_trace(result: RunResult, out: str | Path, controller_units: dict[str, 
     """Write the run's trace atomically; returns the final path."""
     path = run_dir(out, result.controller, result.case, result.disturbance) / TRACE_NAME
     table = pa.Table.from_pandas(trace_frame(result), preserve_index=False)
-    meta = json.dumps(run_summary(result, controller_units), sort_keys=True, default=float).encode()
-    table = table.replace_schema_metadata({META_KEY: meta})
+    table = table.replace_schema_metadata({META_KEY: _metadata(result, controller_units)})
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp, compression="zstd")
     return path

@@ -106,15 +106,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
 
 from bench.control import Controller
 from bench.registry import controllers
 from bench.scenarios import reference_kernel
 from plants.remus import PAPER, RemusParams, remus_rhs
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = [
     "ERROR_NAMES",
@@ -203,6 +205,8 @@ def error_dynamics(t, xi, tau, params: dict[str, Any]) -> np.ndarray:
 
 def error_system(speed: float, turn_rate: float, model: RemusParams = PAPER) -> control.NonlinearIOSystem:
     """:func:`error_dynamics` as a :func:`control.nlsys`, for a reference at ``speed`` (m/s), ``turn_rate`` (rad/s)."""
+    import control  # here, not at module import: python-control (and scipy.signal) take ~1 s to import
+
     return control.nlsys(
         error_dynamics, None,
         states=["e_s", "e_n", "theta", "u", "v", "r"], inputs=["tau_u", "tau_r"], outputs=0,
@@ -221,6 +225,8 @@ def find_trim(sys: control.NonlinearIOSystem) -> tuple[np.ndarray, np.ndarray]:
     and ``(tau_u0, tau_r0)``. Raises ``RuntimeError`` if no forward-moving trim
     is found.
     """
+    import control
+
     V, omega = sys.params["speed"], sys.params["turn_rate"]
     guess = [0.0, 0.0, 0.0, V, 0.0, omega]
     op = control.find_operating_point(sys, guess, [0.0, 0.0], ix=[0, 1], return_result=True,
@@ -313,6 +319,8 @@ class LQRDesign:
 
 def design_lqr(speed: float, turn_rate: float, model: RemusParams = PAPER, gains: LQRGains = LQRGains()) -> LQRDesign:
     """Trim, linearisation and LQR gain for a reference moving at ``speed`` (m/s), turning at ``turn_rate`` (rad/s)."""
+    import control
+
     sys = error_system(speed, turn_rate, model)
     xeq, ueq = find_trim(sys)
     lin = control.linearize(sys, xeq, ueq)

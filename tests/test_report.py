@@ -29,7 +29,7 @@ from bench.report import metrics_markdown
 from bench.report_page import readme_markdown
 from bench.results import load_runs, metrics_table
 from bench.scenarios import SimSettings
-from bench.traces import write_trace
+from bench.traces import read_trace, stored_pair, write_trace
 from controllers.smc import PaperSMC, SlidingModeController
 
 CASES = ("line", "offset-line", "circle")
@@ -124,6 +124,44 @@ def test_figures_are_deterministic_whatever_the_process(folders, runs, tmp_path)
     build_figure("controls", cell).savefig(b, format="png", metadata={"Software": None})
     assert a.getvalue() == b.getvalue()
     assert b"Software" not in a.getvalue() and b"tIME" not in a.getvalue()
+
+
+def test_reused_figures_draw_each_cell_as_a_fresh_figure_would(runs, tmp_path):
+    """render_cell reuses one figure per kind: after odd cells (symlog, far off, a law missing signals, a run
+    cut short, another duration) each PNG still has the bytes of a figure built afresh."""
+    cell = group_cells(runs)[("line", "none")]
+    base = cell[0]
+    cols = dict(base.columns)
+    cols["tau_r"] = cols["tau_r"] + 1e6 * (np.abs(cols["t"] - 1.0) < 0.02)
+    wild = [*cell, dataclasses.replace(base, controller="wild", columns=cols)]
+    cols = dict(base.columns)
+    cols["x"] = cols["x"] + 50.0 * cols["t"] / cols["t"][-1]
+    far = [*cell, dataclasses.replace(base, controller="lqr", status="diverged", t_end=float(cols["t"][-1]),
+                                      columns=cols)]
+    bare = {k: v for k, v in base.columns.items() if k not in ("u_d", "v_d", "e_u", "e_v")}
+    n = len(base.columns["t"]) // 2
+    short = dataclasses.replace(base, controller="lqr", columns=bare, duration=1.5)
+    cut = dataclasses.replace(base, status="diverged", t_end=float(base.columns["t"][n - 1]),
+                              columns={k: v[:n] for k, v in base.columns.items()})
+    for i, odd in enumerate([wild, far, [short, cut], cell, group_cells(runs)[("circle", "none")]]):
+        for kind, path in zip(KINDS, render_cell(odd, tmp_path / "reused" / str(i))):
+            fresh = save_figure(build_figure(kind, odd), tmp_path / "fresh" / str(i) / path.name)
+            assert path.read_bytes() == fresh.read_bytes(), (i, kind)
+
+
+def test_the_report_from_memory_equals_the_report_from_the_files(tmp_path):
+    """``bench run`` makes the report from the runs in memory (``stored_pair``), not from the files it wrote."""
+    ctrl = PaperSMC()
+    results = simulate_batch(ctrl, [registry.cases.get("circle")], [registry.disturbances.get("pulse")],
+                             settings=SimSettings(duration=1.0))
+    path = write_trace(results[0], tmp_path, ctrl.signal_units)
+    trace, summary = stored_pair(results[0], ctrl.signal_units)
+    on_disk, on_disk_summary = read_trace(path)
+    assert summary == on_disk_summary
+    assert list(trace) == list(on_disk.columns)
+    for name, values in trace.items():
+        np.testing.assert_array_equal(values, on_disk[name].to_numpy())
+    assert metrics_table([(trace, summary)]).equals(metrics_table([(on_disk, on_disk_summary)]))
 
 
 # ---------------------------------------------------------------------------
