@@ -7,7 +7,10 @@ id, or a path to a case/disturbance TOML file), the ``--scenario`` file, the
 ``datasets/runs``, or the suite's ``out``); the metrics table to
 ``DIR/metrics.csv`` and ``DIR/metrics.parquet``; with a suite the report to
 ``--reports-dir`` (default ``reports/``, or the suite's ``reports_dir``) unless
-``--no-report``.
+``--no-report``. The report is made from the runs in memory, equal to what the
+trace files hold (:func:`bench.traces.stored_pair`), not read back; on 2 CPUs
+or more its figures are drawn by worker processes (:class:`bench.figures.CellRenderer`),
+started before the simulation, while this process writes the traces and logs.
 
 Suites (``datasets/suites/*.toml``, :class:`bench.scenarios.Suite`): ``--suite
 paper`` is the paper's ideal matrix, what ``--all`` runs; ``--suite realistic``

@@ -70,6 +70,8 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
+import tempfile
 import threading
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -828,6 +830,9 @@ def _ready() -> bool:
     return True
 
 
+STAGING_PREFIX = ".incoming-"  #: a CellRenderer's staging folder under ``figures/`` (removed by close())
+
+
 class CellRenderer:
     """Worker processes (``spawn``) that render cells' figures, started before the runs exist.
 
@@ -836,8 +841,13 @@ class CellRenderer:
     as soon as they are simulated (:meth:`submit`), and lets
     :func:`write_figures` collect the files after the logs are written: the
     figures are drawn while the logs are written. The files are those of
-    :func:`render_cell` in this process (see :func:`write_figures`). Use as
-    a context manager, or call :meth:`close`.
+    :func:`render_cell` in this process (see :func:`write_figures`).
+
+    The workers write into a staging folder, ``figures/.incoming-*``;
+    :meth:`collect` moves the files into ``figures/`` (one rename each), so a
+    run that fails before its report is written leaves the report as it was.
+    Use as a context manager, or call :meth:`close` (which removes the staging
+    folder).
     """
 
     def __init__(self, workers: int = 2):
@@ -849,39 +859,65 @@ class CellRenderer:
         self._pool.submit(_ready)  # the first task starts every worker (spawn): they warm up now
         self._cells: dict[tuple[str, str], Any] = {}  # (case, disturbance) -> future of its files
         self._summary = None  # future of the summary's file
+        self._staging: Path | None = None
+
+    def _stage(self, figures_dir: Path) -> Path:
+        if self._staging is None:
+            figures_dir.mkdir(parents=True, exist_ok=True)
+            self._staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=figures_dir))
+        return self._staging
 
     def submit(self, runs: Iterable[Run], reports_dir: str | Path, df=None) -> None:
-        """Start rendering the cells of ``runs`` (:class:`Run`) under ``<reports_dir>/figures/``.
+        """Start rendering the cells of ``runs`` (:class:`Run`) for ``<reports_dir>/figures/``.
 
         With ``df``, the metrics table of these runs, the summary heat map too
         (first: it is the longest figure, and would otherwise be drawn last,
         by one worker while the others wait).
         """
-        figures_dir = Path(reports_dir) / "figures"
+        staging = self._stage(Path(reports_dir) / "figures")
         if df is not None and len(df):
-            self.summary(df, figures_dir / SUMMARY_NAME)
+            self.summary(df)
         for key, cell in group_cells(runs).items():
-            self._cells[key] = self._pool.submit(_render_cell_runs, cell, str(figures_dir))
+            self._cells[key] = self._pool.submit(_render_cell_runs, cell, str(staging))
 
     @property
     def submitted(self) -> bool:
         return bool(self._cells)
 
-    def summary(self, df, path: str | Path):
-        """The summary heat map of ``df`` at ``path``: its future, started unless :meth:`submit` already did."""
+    def summary(self, df) -> None:
+        """Start rendering the summary heat map of ``df``, unless :meth:`submit` already did."""
         if self._summary is None:
-            self._summary = self._pool.submit(_render_summary, df, str(path))
-        return self._summary
+            if self._staging is None:
+                raise RuntimeError("CellRenderer.summary: submit() the runs first")
+            self._summary = self._pool.submit(_render_summary, df, str(self._staging / SUMMARY_NAME))
 
-    def cells(self) -> dict[tuple[str, str], dict[str, Path]]:
-        """The submitted cells' files, in paper order, once all are written (a worker's error is raised here)."""
+    def collect(self, figures_dir: str | Path) -> tuple[dict[tuple[str, str], dict[str, Path]], Path | None]:
+        """``(cells, summary)``: the files, moved into ``figures_dir`` once all are drawn.
+
+        ``cells`` maps each submitted ``(case, disturbance)``, in paper order,
+        to ``{kind: path}``; ``summary`` is the heat map's path (``None`` if
+        none was asked for). A worker's error is raised here, before anything
+        is moved.
+        """
+        figures_dir = Path(figures_dir)
         cases = case_order(c for c, _ in self._cells)
         dists = disturbance_order(d for _, d in self._cells)
         order = sorted(self._cells, key=lambda k: (cases.index(k[0]), dists.index(k[1])))
-        return {k: dict(zip(KINDS, map(Path, self._cells[k].result()))) for k in order}
+        drawn = {k: [Path(p) for p in self._cells[k].result()] for k in order}
+        summary = Path(self._summary.result()) if self._summary is not None else None
+
+        def move(path: Path) -> Path:
+            final = figures_dir / path.name
+            os.replace(path, final)
+            return final
+
+        cells = {k: dict(zip(KINDS, map(move, files))) for k, files in drawn.items()}
+        return cells, (move(summary) if summary is not None else None)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
+        if self._staging is not None:
+            shutil.rmtree(self._staging, ignore_errors=True)
 
     def __enter__(self) -> CellRenderer:
         return self
@@ -938,9 +974,9 @@ def write_figures(runs: str | Path | Iterable[Run] | Iterable[tuple[Any, Mapping
         if renderer is not None:
             if not renderer.submitted:
                 renderer.submit(runs, reports_dir, df=df)
-            summary_job = renderer.summary(df, figures_dir / SUMMARY_NAME) if len(df) else None
-            out_cells = renderer.cells()
-            summary = Path(summary_job.result()) if summary_job is not None else None
+            elif len(df):
+                renderer.summary(df)
+            out_cells, summary = renderer.collect(figures_dir)
         else:
             cells = group_cells(runs)
             out_cells = {k: dict(zip(KINDS, render_cell(cell, figures_dir))) for k, cell in cells.items()}
@@ -953,4 +989,7 @@ def write_figures(runs: str | Path | Iterable[Run] | Iterable[tuple[Any, Mapping
         for stale in figures_dir.glob("*.png"):
             if stale not in keep:
                 stale.unlink()
+        for stale in figures_dir.glob(f"{STAGING_PREFIX}*"):  # left by a renderer that never closed (killed)
+            if renderer is None or stale != renderer._staging:
+                shutil.rmtree(stale, ignore_errors=True)
     return {"cells": out_cells, "summary": summary}
