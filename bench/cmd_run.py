@@ -47,7 +47,8 @@ from bench.cli import InputError
 from bench.harness import RunResult, simulate_batch
 from bench.metrics import position_error
 from bench.results import metrics_table, write_metrics
-from bench.scenarios import SimSettings, Suite, load_scenario, resolve_case, resolve_disturbance, resolve_suite
+from bench.scenarios import (SimSettings, Suite, load_scenario, resolve_case, resolve_disturbance, resolve_suite,
+                             run_duration)
 from bench.traces import run_summary, write_trace
 
 __all__ = ["Plan", "add_arguments", "plan_runs", "run", "run_plan", "unsupported_features"]
@@ -181,11 +182,7 @@ def plan_runs(args: argparse.Namespace) -> Plan:
     params = plant.params(args.params or (scenario.params if scenario and scenario.params else default_params))
     model = plant.params(getattr(args, "model", None) or (suite.model if suite else "paper"))
     for c in cases:
-        duration = settings.duration if settings.duration is not None else c.duration
-        n = round(duration / settings.control_period)
-        if abs(n * settings.control_period - duration) > 1e-9 * max(duration, 1.0):
-            raise InputError(f"case '{c.id}': duration {duration!r} s is not a multiple of the control period "
-                             f"{settings.control_period!r} s")
+        run_duration(c, settings)
     if suite is not None:
         suite.claim_ids()  # a suite naming an unknown claim is bad input
     common = unsupported_features(settings)

@@ -640,6 +640,16 @@ def builtin_disturbances() -> dict[str, Disturbance]:
     return _load_folder("disturbances", load_disturbance)
 
 
+def run_duration(case: Case, settings: SimSettings) -> float:
+    """The run length of ``case`` under ``settings`` (s), checked to be a whole number of control periods."""
+    duration = settings.duration if settings.duration is not None else case.duration
+    n = round(duration / settings.control_period)
+    if abs(n * settings.control_period - duration) > 1e-9 * max(duration, 1.0):
+        raise ScenarioError(f"case '{case.id}': duration {duration!r} s is not a multiple of the control period "
+                            f"{settings.control_period!r} s")
+    return duration
+
+
 def resolve_case(name_or_path: str | Case) -> Case:
     """A registered case id, a path to a case TOML file, or a :class:`Case`."""
     if isinstance(name_or_path, Case):

@@ -388,7 +388,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bench.cmd_run import _settings, unsupported_features
-    from bench.scenarios import resolve_case, resolve_disturbance, resolve_suite
+    from bench.scenarios import resolve_case, resolve_disturbance, resolve_suite, run_duration
 
     if not args.case:
         raise InputError("option '--case': missing, expected a case id or TOML file")
@@ -412,11 +412,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"option '--held-out': disturbance '{overlap[0]}' is also tuned on; held-out disturbances "
                          "must not be those tuned on")
     for c in cases:
-        duration = settings.duration if settings.duration is not None else c.duration
-        n = round(duration / settings.control_period)
-        if abs(n * settings.control_period - duration) > 1e-9 * max(duration, 1.0):
-            raise InputError(f"case '{c.id}': duration {duration!r} s is not a multiple of the control period "
-                             f"{settings.control_period!r} s")
+        run_duration(c, settings)
     if len({settings.duration or c.duration for c in cases}) > 1:
         raise InputError("option '--case': the cases have different durations; give --duration")
     start = None
