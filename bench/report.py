@@ -27,7 +27,7 @@ from bench.results import load_runs, metrics_table, sort_runs
 __all__ = ["add_arguments", "format_number", "metrics_markdown", "run", "write_report"]
 
 TABLE_COLUMNS = ("status", "t_end", "iae", "rms_error", "max_error", "settling_time", "ss_rms_error",
-                 "ss_max_error", "peak_tau_u", "peak_tau_r", "tv_tau_u", "tv_tau_r")
+                 "ss_max_error", "peak_tau_u", "peak_tau_r", "tv_tau_u", "tv_tau_r", "sat_frac_u", "sat_frac_r")
 
 
 def format_number(value) -> str:
