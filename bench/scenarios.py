@@ -104,6 +104,13 @@ _EXPECT = {
 }
 
 
+def check_keys(table: dict, allowed, where: str) -> None:
+    """Reject a top-level key of a TOML file that is not in ``allowed``."""
+    for key in table:
+        if key not in allowed:
+            raise ScenarioError(f"{where}: unknown key '{key}', expected one of: {', '.join(sorted(allowed))}")
+
+
 def _fail(where: str, name: str, value: Any, expected: str) -> ScenarioError:
     return ScenarioError(f"{where}: field '{name}': found {value!r}, expected {expected}")
 
@@ -442,9 +449,7 @@ def load_actuators(path: str | Path) -> Actuators:
     path = Path(path)
     where = str(path)
     table = dict(_read_toml(path))
-    for key in table:
-        if key not in _PRESET_KEYS:
-            raise ScenarioError(f"{where}: unknown key '{key}', expected one of: {', '.join(_PRESET_KEYS)}")
+    check_keys(table, _PRESET_KEYS, where)
     for key in ("id", "title", "description"):
         if key in table and not isinstance(table[key], str):
             raise _fail(where, key, table[key], "a string")
@@ -517,9 +522,7 @@ def load_scenario(path: str | Path) -> ScenarioFile:
     path = Path(path)
     table = dict(_read_toml(path))
     where = str(path)
-    for key in table:
-        if key not in _SCENARIO_KEYS:
-            raise ScenarioError(f"{where}: unknown key '{key}', expected one of: {', '.join(_SCENARIO_KEYS)}")
+    check_keys(table, _SCENARIO_KEYS, where)
     for key in ("case", "disturbance", "params"):
         if key in table and not isinstance(table[key], str):
             raise _fail(where, key, table[key], "a registered name (string)")
@@ -578,9 +581,7 @@ def load_suite(path: str | Path) -> Suite:
     path = Path(path)
     where = str(path)
     table = dict(_read_toml(path))
-    for key in table:
-        if key not in _SUITE_KEYS:
-            raise ScenarioError(f"{where}: unknown key '{key}', expected one of: {', '.join(_SUITE_KEYS)}")
+    check_keys(table, _SUITE_KEYS, where)
     kw: dict[str, Any] = {"id": path.stem}
     for key in _SUITE_STR:
         if key in table:

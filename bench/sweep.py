@@ -58,6 +58,7 @@ from bench.atomic import atomic_path
 from bench.metrics import METRIC_COLUMNS
 from bench.scenarios import (
     Case,
+    check_keys,
     Disturbance,
     ScenarioError,
     SimSettings,
@@ -263,10 +264,7 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
     table = dict(_read_toml(path))
     table.setdefault("id", path.stem)
     top = {k: v for k, v in table.items() if k not in _TABLES}
-    for key in top:
-        if key not in _TOP_KEYS:
-            raise ScenarioError(f"{where}: unknown key '{key}', expected one of: "
-                                f"{', '.join(sorted(_TOP_KEYS | set(_TABLES)))}")
+    check_keys(top, _TOP_KEYS | set(_TABLES), where)
     head = _build(SweepFile, top, where)
     parts = {name: _build(cls, table.get(name, {}), where, f"{name}.") for name, cls in _TABLES.items()}
 
