@@ -62,6 +62,7 @@ from typing import Any
 import numpy as np
 
 from bench import registry
+from bench.scenarios import check_keys
 from bench.cli import InputError
 
 __all__ = ["PENALTY", "TuneResult", "add_arguments", "cost", "gain_overrides", "load_gains", "run", "tune",
@@ -109,7 +110,7 @@ def write_gains(path: str | Path, controller: str, gains: dict[str, float], tune
 
 
 def load_gains(path: str | Path) -> tuple[str, dict[str, float]]:
-    """Read a gains file: ``(controller name, {gain: value})``; bad input raises :class:`InputError`."""
+    """Read a gains file: ``(controller name, {gain: value})``; bad input raises a one-line input error (exit 2)."""
     path = Path(path)
     where = f"gains file {path}"
     try:
@@ -119,9 +120,7 @@ def load_gains(path: str | Path) -> tuple[str, dict[str, float]]:
         raise InputError(f"{where}: file not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{where}: not valid TOML: {exc}") from None
-    for key in table:
-        if key not in GAINS_KEYS:
-            raise InputError(f"{where}: unknown key '{key}', expected one of: {', '.join(GAINS_KEYS)}")
+    check_keys(table, GAINS_KEYS, where)
     name = table.get("controller")
     if not isinstance(name, str):
         raise InputError(f"{where}: field 'controller': found {name!r}, expected a registered controller name")

@@ -1,9 +1,7 @@
 """The report: figures, the results page and their links, on a small results folder.
 
-The folder is built here from short runs (2 s): ``smc`` and a second law, the
-registered ``smc-ashrafiuon`` (eq 7) when it is available, else a local
-stand-in with the same kinematic layer, which is singular at ``t = 0`` on
-the circle (``b = 0`` in eq (23) from rest), so the folder always holds a run
+The folder is built here from short runs (2 s): ``smc`` and ``smc-ashrafiuon``
+(eq 7), which is singular at ``t = 0`` on the circle (``b = 0`` in eq (23) from rest), so the folder always holds a run
 that stopped early. Plotted data are checked on the Figure objects (line
 data), not on pixels; the PNG files by their header.
 """
@@ -30,28 +28,13 @@ from bench.report_page import readme_markdown
 from bench.results import load_runs, metrics_table
 from bench.scenarios import SimSettings
 from bench.traces import read_trace, stored_pair, write_trace
-from controllers.smc import PaperSMC, SlidingModeController
+from controllers.baselines import AshrafiuonSMC
+from controllers.smc import PaperSMC
 
 CASES = ("line", "offset-line", "circle")
 DISTURBANCES = ("none", "constant")
 DURATION = 2.0  # s: short runs; the figures do not care
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-
-
-class _Eq7StandIn(SlidingModeController):
-    """Eq (7) under the paper's dynamic layer: what ``smc-ashrafiuon`` is, for when it is not registered."""
-
-    name = "eq7-stand-in"
-    saturated = False
-
-    def kinematic_args(self):
-        return (0.0, 0.0, 0.0, 1.0, 1.0)  # linear layer with k = 0: eq (7)
-
-
-def _second_controller():
-    if "smc-ashrafiuon" in registry.controllers.names():
-        return registry.controllers.get("smc-ashrafiuon")()
-    return _Eq7StandIn()
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +45,7 @@ def folders(tmp_path_factory):
     cells = [(c, d) for c in CASES for d in DISTURBANCES]
     cases = [registry.cases.get(c) for c, _ in cells]
     dists = [registry.disturbances.get(d) for _, d in cells]
-    for ctrl in (PaperSMC(), _second_controller()):
+    for ctrl in (PaperSMC(), AshrafiuonSMC()):
         for result in simulate_batch(ctrl, cases, dists, settings=SimSettings(duration=DURATION)):
             write_trace(result, runs_dir, ctrl.signal_units)
     (runs_dir / "manifest.json").write_text('{"command": "test", "runs": 12}\n')
