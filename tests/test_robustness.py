@@ -90,7 +90,8 @@ def test_another_configuration_is_refused_naming_the_difference_unless_clean(tmp
     capsys.readouterr()
     before = snapshot(out)
     for argv, says in ((["--duration", "2"], "settings.duration is 2.0, its 1 runs have 1.0"),
-                       (["--duration", "1", "--params", "prestero2001"], "plant.N_rdot"),
+                       (["--duration", "1", "--params", "prestero2001"],
+                        "plant.name is 'prestero2001', its 1 runs have 'paper'"),  # the set's name, not a coefficient
                        (["--duration", "1", "--suite", "paper", "--controller", "smc"], "suite is 'paper'"),
                        (["--duration", "1", "--log-rate", "50"], "settings.log_rate is 50.0"),
                        (["--duration", "1", "--actuators", "remus-limits"], "settings.actuators")):
@@ -106,6 +107,19 @@ def test_another_configuration_is_refused_naming_the_difference_unless_clean(tmp
     m = read_manifest(out)
     assert [r["t_end"] for r in m["runs"]] == [2.0]
     assert not list(tmp_path.glob(".runs.*"))  # no staging folder, no lock left beside it
+
+
+def test_a_refusal_names_the_telling_difference_first(tmp_path, capsys):
+    # the folder's runs have the case's own length (no --duration): a refusal says so, not `None`; another suite is
+    # named as the suite, before any coefficient or setting that comes with it
+    out = tmp_path / "runs"
+    assert run("--case", "line", "--out", str(out), "--no-recordings", "-q") == 0
+    capsys.readouterr()
+    assert run("--case", "line", "--out", str(out), "--duration", "2", "--no-recordings", "-q") == 2
+    assert "this run's settings.duration is 2.0, its 1 runs have the case's own (30.0 s);" in one_line_error(capsys)
+    assert run("--suite", "realistic", "--controller", "smc", "--case", "line", "--disturbance", "none", "--out",
+               str(out), "--no-recordings", "--no-report", "-q") == 2
+    assert "this run's suite is 'realistic', its 1 runs have no suite;" in one_line_error(capsys)
 
 
 def test_clean_swaps_atomically_and_a_killed_swap_is_undone(tmp_path):
@@ -547,11 +561,27 @@ def test_quiet_prints_only_the_summary_and_no_progress_bar_off_a_terminal(tmp_pa
     assert "results in" in cap.out
 
 
+def test_help_of_bench_and_of_every_command_prints(capsys):
+    # argparse %-formats help strings: a '%' in one ("95% intervals") broke `bench --help` and bare `bench`
+    from bench.cli import COMMANDS
+
+    for argv in ([], *([name] for name in COMMANDS)):
+        with pytest.raises(SystemExit) as info:
+            main([*argv, "--help"])
+        assert info.value.code == 0, argv
+        out = capsys.readouterr().out
+        assert out.startswith(f"usage: bench {' '.join(argv)}".rstrip()), (argv, out[:80])
+        if not argv:
+            assert all(f"    {name}" in out for name in COMMANDS), out
+    assert main([]) == 2 and "COMMAND" in capsys.readouterr().out  # bare `bench`: the help, status 2
+
+
 def test_bench_list_names_everything_a_flag_can_name(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     for section, name in (("plants", "remus-3dof"), ("suites", "realistic"), ("actuators", "remus-limits"),
-                          ("sweeps", "example")):
+                          ("sweeps", "example"), ("leaderboards", "leaderboard"), ("suites", "remus"),
+                          ("plants", "remus-prestero")):
         assert f"{section}:\n" in out and f"  {name} " in out
     assert "parameter sets: paper, prestero2001" in out
 

@@ -33,7 +33,8 @@ __all__ = ["COMMANDS", "GC_THRESHOLDS", "main", "one_line"]
 
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "list": ("bench.cli.list", "list registered controllers, plants, cases and disturbances"),
+    "list": ("bench.cli.list", "list everything a flag can name: controllers, plants, cases, disturbances, suites, "
+             "actuator presets, sweeps, leaderboards"),
     "run": ("bench.cli.run", "run one controller x case x disturbance, or the whole matrix (--all)"),
     "report": ("bench.cli.report", "regenerate reports/ (tables, figures) from a results folder"),
     "check": ("bench.cli.check", "check the paper's claims on a results folder"),
@@ -65,7 +66,8 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"auv-bench {project_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_, description=help_)
+        # help strings are %-formatted by argparse ("95% intervals" would be a format): escape them
+        p = sub.add_parser(name, help=help_.replace("%", "%%"), description=help_)
         if only is None or only == name:
             try:
                 mod = importlib.import_module(module)

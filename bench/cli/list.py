@@ -3,7 +3,8 @@
 Controllers (``--controller``), plants with their parameter sets (``--plant``,
 ``--params``, ``--model``), cases (``--case``), disturbances
 (``--disturbance``), suites (``--suite``), actuator presets (``--actuators``,
-``actuators = "..."``) and sweeps (``bench sweep ID``); then, for each kind,
+``actuators = "..."``), sweeps (``bench sweep ID``) and leaderboards
+(``bench leaderboard ID``); then, for each kind,
 the entry points that failed to load, with their distribution and the reason
 (the other commands keep working: only one that needs a broken plugin fails).
 ``bench list --gains NAME`` prints a gains file with the law's defaults, which
@@ -19,7 +20,7 @@ from bench.registry import _description
 
 __all__ = ["KINDS", "add_arguments", "run"]
 
-KINDS = ("controllers", "plants", "cases", "disturbances", "suites", "actuators", "sweeps")
+KINDS = ("controllers", "plants", "cases", "disturbances", "suites", "actuators", "sweeps", "leaderboards")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -39,9 +40,8 @@ def _rows(kind: str) -> list[tuple[str, str]]:
         return rows
     from bench.scenarios.tables import data_dir, read_toml
 
-    folder = {"suites": "suites", "actuators": "actuators", "sweeps": "sweeps"}[kind]
     rows = []
-    for path in sorted((data_dir() / folder).glob("*.toml")):
+    for path in sorted((data_dir() / kind).glob("*.toml")):  # datasets/<kind>/<id>.toml
         try:
             table = read_toml(path)
             text = table.get("title") or table.get("description") or ""

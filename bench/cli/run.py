@@ -19,10 +19,10 @@ __all__ = ["add_arguments", "run", "run_options"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--all", action="store_true", help="every registered controller x case x disturbance "
-                   "(the suite 'paper')")
-    p.add_argument("--suite", metavar="NAME|FILE", help="a named matrix from datasets/suites/ (paper, realistic) "
-                   "or a suite TOML file, into its own results and reports folders")
+    p.add_argument("--all", action="store_true", help="the suite 'paper': every registered controller x the "
+                   "paper's 3 cases x 4 disturbances")
+    p.add_argument("--suite", metavar="NAME|FILE", help="a named matrix from datasets/suites/ (`bench list suites`: "
+                   "paper, realistic, remus) or a suite TOML file, into its own results and reports folders")
     p.add_argument("--gains", type=Path, metavar="FILE", help="gains file (from `bench tune`, or the template of "
                    "`bench list --gains NAME`) for the controller it names")
     p.add_argument("--plant", metavar="NAME", help="registered plant (`bench list plants`; default: the scenario's, "

@@ -49,7 +49,7 @@ from bench.errors import InputError
 from bench.logs.manifest import MANIFEST_NAME
 from bench.logs.traces import META_KEY, TRACE_NAME, read_trace
 
-__all__ = ["FolderBusyError", "ResultsFolder", "StoredRun", "check_coherent", "first_difference", "read_runs",
+__all__ = ["FIRST_KEYS", "FolderBusyError", "ResultsFolder", "StoredRun", "check_coherent", "first_difference", "read_runs",
            "remove_stale_temporaries", "run_setup", "scan"]
 
 RunKey = tuple[str, str, str]
@@ -162,10 +162,22 @@ def run_setup(config: Mapping[str, Any]) -> dict[str, Any]:
     return _jsonable(setup)
 
 
+#: Keys compared first, in this order, so that a refusal names the most telling difference (the suite, the name
+#: of a plant or parameter set) before a coefficient that follows from it; the other keys follow in sorted order.
+FIRST_KEYS = ("suite", "id", "name", "plant", "params", "model")
+
+
+def _key_order(key: Any) -> tuple[int, str]:
+    return (FIRST_KEYS.index(key) if key in FIRST_KEYS else len(FIRST_KEYS), str(key))
+
+
 def first_difference(a: Any, b: Any, prefix: str = "") -> tuple[str, Any, Any] | None:
-    """The first ``(path, a value, b value)`` where two JSON-like values differ, or None."""
+    """The first ``(path, a value, b value)`` where two JSON-like values differ, or None.
+
+    Keys are compared in the order of :data:`FIRST_KEYS`, then sorted.
+    """
     if isinstance(a, Mapping) and isinstance(b, Mapping):
-        for k in sorted(set(a) | set(b), key=str):
+        for k in sorted(set(a) | set(b), key=_key_order):
             d = first_difference(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else str(k))
             if d is not None:
                 return d
@@ -173,6 +185,15 @@ def first_difference(a: Any, b: Any, prefix: str = "") -> tuple[str, Any, Any] |
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return None
     return None if a == b else (prefix or "(value)", a, b)
+
+
+def _shown(path: str, value: Any, config: Mapping[str, Any]) -> str:
+    """``value`` at ``path`` of a run's setup as a refusal shows it (``config``: that run's configuration)."""
+    if value is None and path == "settings.duration":  # run_setup's None: the case's own length
+        return f"the case's own ({(config.get('case') or {}).get('duration')!r} s)"
+    if value is None and path == "suite":
+        return "no suite"
+    return repr(value)
 
 
 def check_coherent(out: Path, stored: Mapping[RunKey, StoredRun], planned: Iterable[Mapping[str, Any]]) -> None:
@@ -190,8 +211,9 @@ def check_coherent(out: Path, stored: Mapping[RunKey, StoredRun], planned: Itera
     for r in existing[1:]:  # the folder itself must be one thing before anything is added to it
         d = first_difference(base_setup, run_setup(r.summary["config"]))
         if d is not None:
-            raise InputError(f"results folder {out}: its runs differ among themselves ({d[0]}: {d[1]!r} in "
-                             f"{'/'.join(base.key)}, {d[2]!r} in {'/'.join(r.key)}){hint}")
+            raise InputError(f"results folder {out}: its runs differ among themselves ({d[0]}: "
+                             f"{_shown(d[0], d[1], base.summary['config'])} in {'/'.join(base.key)}, "
+                             f"{_shown(d[0], d[2], r.summary['config'])} in {'/'.join(r.key)}){hint}")
     by = {"controller": {}, "case": {}, "disturbance": {}}
     for r in existing:
         cfg = r.summary["config"]
@@ -202,8 +224,8 @@ def check_coherent(out: Path, stored: Mapping[RunKey, StoredRun], planned: Itera
     for cfg in planned:
         d = first_difference(base_setup, run_setup(cfg))
         if d is not None:
-            raise InputError(f"results folder {out}: this run's {d[0]} is {d[2]!r}, its {n} runs have {d[1]!r}"
-                             f"{hint}")
+            raise InputError(f"results folder {out}: this run's {d[0]} is {_shown(d[0], d[2], cfg)}, its {n} runs "
+                             f"have {_shown(d[0], d[1], base.summary['config'])}{hint}")
         ident = {"controller": (cfg["controller"]["name"], _jsonable(cfg["controller"].get("gains")), "gains"),
                  "case": (cfg["case"]["id"], _jsonable(cfg["case"]), "definition"),
                  "disturbance": (cfg["disturbance"]["id"], _jsonable(cfg["disturbance"]), "definition")}
