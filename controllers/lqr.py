@@ -112,8 +112,12 @@ command ``(tau_u, tau_r)`` -> thrust and rudder angle -> the plant), trimmed and
 linearised with python-control as above (:func:`design_lqr_on_plant`), with
 Bryson's input maxima lowered to what the run's actuators can exert at the
 trim (on remus-prestero 10 N and ``|N_uudr| u_0^2 15 deg`` = 3.6 N m at
-1.5 m/s). On the paper's plant nothing changes: the designs are those above,
-bit for bit.
+1.5 m/s). These designs are cached on disk as the paper-form ones are
+(:func:`cached_design_on_plant`: keyed by the plant's kernels' source, its
+parameter set, its inputs, the actuator limits, the gains, ``V`` and
+``omega``), so a warm run on the plant imports python-control no more than
+one on the paper's. On the paper's plant nothing changes: the designs are
+those above, bit for bit.
 
 Gain scheduling
 ---------------
@@ -155,6 +159,7 @@ __all__ = [
     "LQRDesign",
     "LQRGains",
     "cached_design",
+    "cached_design_on_plant",
     "design_cache_key",
     "design_lqr",
     "error_dynamics",
@@ -463,24 +468,73 @@ def design_lqr(speed: float, turn_rate: float, model: RemusParams = PAPER, gains
 # ---------------------------------------------------------------------------
 # the design cache (on disk, in the cache root the compiled loops use)
 # ---------------------------------------------------------------------------
-def design_cache_key(speed: float, turn_rate: float, model: RemusParams, gains: LQRGains) -> str:
+def design_cache_key(speed: float, turn_rate: float, model: Any, gains: LQRGains, plant: Any = None,
+                     actuators: Any = None) -> str:
     """What a design depends on: this module's and the plant's source, python-control's version, model, gains,
-    ``V`` and ``omega``."""
+    ``V`` and ``omega``; for a design on a plant (:func:`design_lqr_on_plant`) also the plant's name and inputs
+    and the actuator limits that lower Bryson's maxima (``model`` is then the plant's parameter set)."""
     import hashlib
+    import inspect
     from importlib import metadata
     from pathlib import Path
 
     import plants.remus
 
     h = hashlib.sha256()
-    for path in (__file__, plants.remus.__file__):
+    sources = [__file__, plants.remus.__file__]
+    if plant is not None:  # the plant's own kernels (their module's source) decide its trim and linearisation
+        for fn in (plant.kernel, plant.allocate, plant.forces):
+            if fn is not None:
+                src = inspect.getsourcefile(getattr(fn, "py_func", fn))
+                if src and src not in sources:
+                    sources.append(src)
+    for path in sources:
         h.update(Path(path).read_bytes())
     try:
         version = metadata.version("control")
     except metadata.PackageNotFoundError:  # pragma: no cover - a dependency
         version = "?"
-    h.update(repr((version, model.coefficients(), asdict(gains), float(speed), float(turn_rate))).encode())
+    h.update(repr((version, tuple(model.coefficients()), asdict(gains), float(speed), float(turn_rate))).encode())
+    if plant is not None:  # (absent for the paper-form designs: their keys are those of before)
+        limits = None if actuators is None else (actuators.tau_u_max, actuators.tau_r_max)
+        h.update(repr(("plant", plant.name, plant.input_names, plant.input_units, limits)).encode())
     return h.hexdigest()[:24]
+
+
+def _design_to_json(design: LQRDesign) -> dict[str, Any]:
+    return {"speed": design.speed, "turn_rate": design.turn_rate, "trim_states": design.trim_states.tolist(),
+            "trim_inputs": design.trim_inputs.tolist(), "A": design.A.tolist(), "B": design.B.tolist(),
+            "Q": design.Q.tolist(), "R": design.R.tolist(), "K": design.K.tolist(),
+            "poles_real": np.real(design.poles).tolist(), "poles_imag": np.imag(design.poles).tolist()}
+
+
+def _design_from_json(d: dict[str, Any]) -> LQRDesign:
+    return LQRDesign(float(d["speed"]), float(d["turn_rate"]), np.array(d["trim_states"]),
+                     np.array(d["trim_inputs"]), np.array(d["A"]), np.array(d["B"]), np.array(d["Q"]),
+                     np.array(d["R"]), np.array(d["K"]), np.array(d["poles_real"]) + 1j * np.array(d["poles_imag"]))
+
+
+def _cached(key: str, make) -> LQRDesign:
+    """The design stored under ``<cache>/lqr/<key>.json``, else ``make()`` written there atomically."""
+    import json
+    import os
+
+    from bench.control import cache_dir
+
+    path = cache_dir() / "lqr" / f"{key}.json"
+    try:
+        return _design_from_json(json.loads(path.read_text()))
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    design = make()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(_design_to_json(design)))
+        os.replace(tmp, path)
+    except OSError:  # a read-only cache: designed, not stored
+        pass
+    return design
 
 
 def cached_design(speed: float, turn_rate: float, model: RemusParams = PAPER,
@@ -491,33 +545,16 @@ def cached_design(speed: float, turn_rate: float, model: RemusParams = PAPER,
     importing python-control (~1.2 s); a miss designs and writes the file
     atomically. A damaged file is a miss.
     """
-    import json
+    return _cached(design_cache_key(speed, turn_rate, model, gains),
+                   lambda: design_lqr(speed, turn_rate, model=model, gains=gains))
 
-    from bench.control import cache_dir
 
-    path = cache_dir() / "lqr" / f"{design_cache_key(speed, turn_rate, model, gains)}.json"
-    try:
-        d = json.loads(path.read_text())
-        return LQRDesign(float(d["speed"]), float(d["turn_rate"]), np.array(d["trim_states"]),
-                         np.array(d["trim_inputs"]), np.array(d["A"]), np.array(d["B"]), np.array(d["Q"]),
-                         np.array(d["R"]), np.array(d["K"]), np.array(d["poles_real"]) + 1j * np.array(d["poles_imag"]))
-    except (OSError, ValueError, KeyError, TypeError):
-        pass
-    design = design_lqr(speed, turn_rate, model=model, gains=gains)
-    data = {"speed": design.speed, "turn_rate": design.turn_rate, "trim_states": design.trim_states.tolist(),
-            "trim_inputs": design.trim_inputs.tolist(), "A": design.A.tolist(), "B": design.B.tolist(),
-            "Q": design.Q.tolist(), "R": design.R.tolist(), "K": design.K.tolist(),
-            "poles_real": np.real(design.poles).tolist(), "poles_imag": np.imag(design.poles).tolist()}
-    try:
-        import os
-
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(data))
-        os.replace(tmp, path)
-    except OSError:  # a read-only cache: designed, not stored
-        pass
-    return design
+def cached_design_on_plant(plant, params, speed: float, turn_rate: float, gains: LQRGains = LQRGains(),
+                           actuators: Any = None) -> LQRDesign:
+    """:func:`design_lqr_on_plant`, cached on disk like :func:`cached_design`, keyed by everything it depends on
+    (:func:`design_cache_key` with the plant, its parameter set and the actuator limits)."""
+    return _cached(design_cache_key(speed, turn_rate, params, gains, plant, actuators),
+                   lambda: design_lqr_on_plant(plant, params, speed, turn_rate, gains, actuators))
 
 
 def design_lqr_on_plant(plant, params, speed: float, turn_rate: float, gains: LQRGains = LQRGains(),
@@ -641,7 +678,7 @@ class LQRController(Controller):
             plant, params, act = self._plant
             key = (plant.name, params.name, act, V, omega)
             if key not in self._designs:
-                self._designs[key] = design_lqr_on_plant(plant, params, V, omega, self.gains, act)
+                self._designs[key] = cached_design_on_plant(plant, params, V, omega, self.gains, act)
         return key
 
     def _scheduled(self, col: np.ndarray):
@@ -656,7 +693,7 @@ class LQRController(Controller):
                     designs.append(cached_design(V_bar, kappa * V_bar, model=self.model, gains=self.gains))
                 else:
                     plant, params, act = self._plant
-                    designs.append(design_lqr_on_plant(plant, params, V_bar, kappa * V_bar, self.gains, act))
+                    designs.append(cached_design_on_plant(plant, params, V_bar, kappa * V_bar, self.gains, act))
             self._designs[key] = ScheduledDesign(V_bar, grid, designs)
         return key
 

@@ -45,6 +45,17 @@ iterations), stopping early when ``max |dtau| < step_tol``. Warm start (M7): the
 previous solution shifted by the elapsed time (inputs piecewise constant,
 states interpolated between nodes).
 
+On a plant whose inputs are not the force and moment (``remus-prestero``:
+thrust in N and rudder angle in rad, behind an allocation; :mod:`plants.base`),
+the run's actuator set bounds those inputs, not ``tau``: (M4)-(M5) are then
+the force and moment the limits allow *at the measured surge speed*,
+``plant.forces`` of the plant's default (published) parameter set with each
+input at its limit (thrust 10 N gives 10 N; 15 deg of rudder gives
+``|N_uudr| u|u| 15 deg``, 3.6 N m at 1.5 m/s; the rates alike), recomputed
+every sample and held along the horizon. The allocation's regularised inverse
+(``plants.prestero``) then never asks for more than the limit: ``|delta_r| <=
+15 deg u^4 / (u^4 + u_alloc^4)``.
+
 The command sent is the first input, clipped to (M4)-(M5) (the QP meets them
 to its tolerance; the clip makes "never beyond the limits" exact). A sample
 whose QP fails sends the shifted previous plan's first input (status 2) and
@@ -375,6 +386,7 @@ class NMPCController(Controller):
         super().__init__(model, gains, **overrides)
         self.sample_period = float(self.gains.sample_period)
         self.actuators: Actuators = IDEAL
+        self._allocated = None  # (plant, its default parameters' coefficients) on a plant behind an allocation
         self._refs = np.zeros((10, 0))
         self._program: NMPCProgram | None = None
         self._qp = None  # the constrained QP solver (CasADi conic), built when limits are finite
@@ -390,6 +402,9 @@ class NMPCController(Controller):
         settings = getattr(context, "settings", None)
         if settings is not None and getattr(settings, "actuators", None) is not None:
             self.set_actuators(settings.actuators)
+        plant = getattr(context, "plant", None)
+        # the limits act on the plant's own inputs: mapped to (tau_u, tau_r) per sample (module docstring)
+        self._allocated = None if plant is None or plant.direct else (plant, tuple(plant.params().coefficients()))
 
     def design(self, references: np.ndarray) -> None:
         """Keep the reference coefficients ``(n, B)``: the horizon samples them at future times
@@ -429,10 +444,24 @@ class NMPCController(Controller):
         psi_ref = chi - np.arctan(-self.model.a_13 * omega / self.model.Y_v)
         return np.stack([x_d, y_d, np.cos(psi_ref), np.sin(psi_ref), V, omega], axis=1)  # (N, 6)
 
-    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+    def _bounds(self, u: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(M4)'s ``tau_max`` and (M5)'s rates, (2,) each; on an allocated plant at the surge speed ``u`` (m/s)."""
         a = self.actuators
-        return (np.array([a.tau_u_max, a.tau_r_max], dtype=float),
-                np.array([a.tau_u_rate_max, a.tau_r_rate_max], dtype=float))
+        tau_max = np.array([a.tau_u_max, a.tau_r_max], dtype=float)
+        rate = np.array([a.tau_u_rate_max, a.tau_r_rate_max], dtype=float)
+        if self._allocated is None:
+            return tau_max, rate
+        plant, P = self._allocated
+        u = float(u)
+
+        def exerted(limit: float, j: int) -> float:  # force (j = 0) or moment (j = 1) of input j at its limit
+            if not math.isfinite(limit):
+                return math.inf
+            inputs = (limit, 0.0) if j == 0 else (0.0, limit)
+            return abs(float(plant.forces(u, 0.0, 0.0, *inputs, *P)[j]))
+
+        return (np.array([exerted(tau_max[0], 0), exerted(tau_max[1], 1)]),
+                np.array([exerted(rate[0], 0), exerted(rate[1], 1)]))
 
     def _solve_qp(self, H, g, U, tp, tau_max, rate, dt_first, i: int = 0):
         """The QP in ``dtau`` (2N) of batch element ``i``; ``None`` when it fails.
@@ -503,7 +532,10 @@ class NMPCController(Controller):
             frac = (idx - lo)[:, None]
             X = nodes[lo] + frac * (nodes[np.minimum(lo + 1, N)] - nodes[lo])
             U = U_old[np.minimum(((elapsed + T_s * np.arange(N)) // T_s).astype(int), N - 1)]
-        tau_max, rate = self._bounds()
+        tau_max, rate = self._bounds(x0[3])
+        # the rate bound starts from the last command inside this sample's box (on an allocated plant the box
+        # moves with the speed; elsewhere the last command is always inside it and this is that command)
+        tp_box = np.clip(tp, -tau_max, tau_max)
         dt_first = self.sample_period
         p = np.concatenate([x0, tp, self._reference_nodes(t, i).ravel(), g.weights()])
         status, its = 1, 0
@@ -511,7 +543,7 @@ class NMPCController(Controller):
         for _ in range(int(g.max_iter)):
             w = np.concatenate([U.ravel(), X.ravel()])
             H, grad, _, _, Gam, gam, _ = prog.evaluate(w, p)
-            d = self._solve_qp(H, grad, U, tp, tau_max, rate, dt_first, i)
+            d = self._solve_qp(H, grad, U, tp_box, tau_max, rate, dt_first, i)
             if d is None:
                 status = 2
                 break
@@ -531,8 +563,8 @@ class NMPCController(Controller):
             self._plans[i] = (U, X)
         self._t_last[i] = t
         # the command: the first input, clipped to (M4)-(M5) exactly
-        lo = np.maximum(-tau_max, tp - rate * dt_first)
-        hi = np.minimum(tau_max, tp + rate * dt_first)
+        lo = np.maximum(-tau_max, tp_box - rate * dt_first)
+        hi = np.minimum(tau_max, tp_box + rate * dt_first)
         tau = np.clip(U[0], lo, hi)
         u_d, v_d = X[0, 3], X[0, 4]
         return tau, [solve_time, float(its), float(status), u_d, v_d, x0[3] - u_d, x0[4] - v_d]

@@ -55,7 +55,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -108,6 +108,13 @@ class PresteroParams:
     #: coefficient -> where its value comes from (not compared, not part of the physics)
     sources: dict[str, str] = field(default_factory=dict, compare=False, repr=False,
                                     metadata={"unit": "", "sign": "label"})
+    #: What a sweep's plant dispersion spreads by default (:mod:`bench.studies.sweep`): each degree of
+    #: freedom's cross-flow drag and added mass, and the combined Munk / body-lift / fin-lift terms that decide
+    #: the turn and the instability. Not the fin constants Y_uudr, N_uudr: the allocation inverts the run's own
+    #: N_uudr, so a spread there would change the rudder angle, not the moment; not m, I_zz (the vehicle's,
+    #: weighed), the small cross terms, or u_alloc (the allocation's, not the water's).
+    HYDRODYNAMIC: ClassVar[tuple[str, ...]] = ("X_uu", "Y_vv", "N_rr", "X_udot", "Y_vdot", "N_rdot",
+                                               "Y_uv", "N_uv", "Y_ur", "N_ur")
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -64,6 +64,9 @@ class RemusParams:
     Y_vdot: float = _p("kg", "paper Table 1 (sway added mass)", "nonpositive")
     N_rdot: float = _p("kg m^2", "paper Table 1 (yaw added inertia)", "nonpositive")
     name: str = field(default="custom", metadata={"unit": "", "source": "label"})
+    #: The hydrodynamic coefficients (damping and added mass of each degree of freedom): what a sweep's plant
+    #: dispersion spreads by default (:mod:`bench.studies.sweep`); m and I_z are the vehicle's, known.
+    HYDRODYNAMIC: ClassVar[tuple[str, ...]] = ("X_u", "Y_v", "N_r", "X_udot", "Y_vdot", "N_rdot")
 
     def __post_init__(self) -> None:
         for f in fields(self):

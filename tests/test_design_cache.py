@@ -67,3 +67,58 @@ def test_a_damaged_cache_file_is_a_miss(tmp_path, monkeypatch):
     d = cached_design(1.0, 0.0)
     np.testing.assert_array_equal(d.K, design_lqr(1.0, 0.0).K)
     assert json.loads(path.read_text())["K"] == d.K.tolist()
+
+
+PLANT_PROBE = """
+import sys, json
+import numpy as np
+from bench import registry
+from bench.control import RunContext
+from bench.scenarios import SimSettings
+from bench.scenarios.operation import load_actuators
+from controllers.lqr import LQRController
+plant = registry.plants.get("remus-prestero")
+act = load_actuators("datasets/actuators/remus-prestero.toml")
+c = LQRController()
+c.prepare(RunContext(plant, (plant.params(),), SimSettings(control_period=0.05, actuators=act), 0.05, 0.05))
+c.design(np.stack([registry.cases.get(n).coefficients() for n in ("transit", "loiter")], axis=1))
+print(json.dumps({"control": "control" in sys.modules, "args": c.kernel_args().tolist(),
+                  "on": c.config()["designed_on"]}))
+"""
+
+
+def test_lqr_design_on_the_plant_is_cached_too(tmp_path):
+    """Issue 12's design on remus-prestero (through its allocation, the actuators' authority) is cached on disk like
+    the paper-form designs: warm, the same gains bit for bit and python-control never imported."""
+    import os
+
+    env = dict(os.environ, AUV_BENCH_CACHE=str(tmp_path))
+    runs = [json.loads(subprocess.run([sys.executable, "-c", PLANT_PROBE], capture_output=True, text=True, env=env,
+                                      check=True).stdout.strip().splitlines()[-1]) for _ in range(2)]
+    cold, warm = runs
+    assert cold["on"] == {"plant": "remus-prestero", "params": "sea-tuned"}
+    assert cold["control"] is True and warm["control"] is False
+    assert warm["args"] == cold["args"]
+    assert len(list((tmp_path / "lqr").glob("*.json"))) == 2  # transit and loiter: one design each
+
+
+def test_plant_design_key_names_the_plant_its_parameters_and_the_actuator_limits():
+    from dataclasses import replace
+
+    from bench import registry
+    from bench.scenarios.operation import load_actuators
+
+    plant = registry.plants.get("remus-prestero")
+    act = load_actuators("datasets/actuators/remus-prestero.toml")
+    sea, theory = plant.params("sea-tuned"), plant.params("theoretical-drag")
+    base = design_cache_key(1.5, 0.0, sea, LQRGains(), plant, act)
+    assert base == design_cache_key(1.5, 0.0, sea, LQRGains(), plant, act)
+    others = {design_cache_key(1.5, 0.0, theory, LQRGains(), plant, act),
+              design_cache_key(1.5, 0.0, sea, LQRGains(), plant, replace(act, tau_r_max=0.1)),
+              design_cache_key(1.5, 0.0, sea, LQRGains(), plant, None),
+              design_cache_key(1.5, 0.1, sea, LQRGains(), plant, act),
+              design_cache_key(1.5, 0.0, sea, LQRGains(tau_u_max=5.0), plant, act)}
+    assert base not in others and len(others) == 5
+    # the paper-form key is not a plant key: the plant's name and limits are part of the latter
+    assert design_cache_key(1.5, 0.0, PAPER, LQRGains()) != design_cache_key(
+        1.5, 0.0, PAPER, LQRGains(), registry.plants.get("remus-3dof"), None)

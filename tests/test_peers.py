@@ -188,6 +188,39 @@ def test_nmpc_never_commands_beyond_the_actuator_limits():
     assert saw_limit  # the limits were reached, so the check bites
 
 
+def test_nmpc_on_remus_prestero_bounds_the_moment_by_the_rudder_it_has():
+    """On a plant behind an allocation the actuator set bounds thrust (N) and rudder angle (rad): the NMPC's
+    (M4) is the moment 15 deg of rudder gives at the measured speed (not 0.262 N m, the limit's number), and on
+    the traces the allocated rudder never passes 15 deg while using the fin's authority."""
+    import math
+
+    from bench.control import RunContext
+    from bench.scenarios.operation import load_actuators
+
+    plant = registry.plants.get("remus-prestero")
+    act = load_actuators("datasets/actuators/remus-prestero.toml")
+    settings = SimSettings(dt=0.001, control_period=0.05, log_rate=20.0, duration=12.0, actuators=act)
+    ctrl = NMPCController()
+    ctrl.prepare(RunContext(plant, (plant.params(),), settings, 0.05, 0.05))
+    tau_max, rate = ctrl._bounds(1.5)
+    N_uudr = plant.params().N_uudr
+    assert tau_max[0] == pytest.approx(act.tau_u_max)  # thrust is the surge force
+    assert act.tau_r_max == pytest.approx(math.radians(15.0), rel=1e-4)  # the preset's 15 deg, in rad
+    assert tau_max[1] == pytest.approx(abs(N_uudr) * 1.5**2 * act.tau_r_max, rel=1e-12)  # 3.62 N m
+    assert rate[1] == pytest.approx(abs(N_uudr) * 1.5**2 * act.tau_r_rate_max, rel=1e-12)
+    assert ctrl._bounds(0.0)[0][1] == 0.0  # at rest the rudder has no authority
+    case = registry.cases.get("transit")  # 5 m off the line at 1.5 m/s
+    r = simulate_batch(NMPCController(), [case], [registry.disturbances.get("none")], plant.params(), settings,
+                       plant=plant)[0]
+    assert r.status == "ok", r.message
+    delta = np.abs(r.trace["delta_r_cmd"])
+    assert delta.max() <= act.tau_r_max + 1e-12  # the allocated rudder angle within 15 deg (rad)
+    assert np.abs(r.trace["thrust_cmd"]).max() <= act.tau_u_max + 1e-12
+    assert delta.max() > math.radians(5.0)  # it steers with the fin (under a 0.262 N m bound: at most 1.1 deg)
+    e = position_error(r.trace)
+    assert e[-1] < 0.5 * e[0]  # and closes on the line
+
+
 def test_nmpc_holds_its_output_between_samples_and_logs_its_solver():
     """At 1 ms control and a 50 ms sample period the command changes only on the 50 ms grid."""
     settings = SimSettings(duration=1.0, log_rate=1000.0)

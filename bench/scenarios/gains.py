@@ -7,7 +7,9 @@ not read back). :func:`load_gains` reads one; :func:`gain_overrides` checks
 the gains against the law's own gains dataclass (names and the law's checks),
 after the law's :meth:`bench.control.Controller.gains_from_table` has mapped
 derived gains back onto its fields; :func:`gains_template` is the file
-``bench list --gains NAME`` prints: the law's defaults, accepted by ``--gains``.
+``bench list --gains NAME`` prints: the law's defaults, accepted by ``--gains``;
+:func:`suite_gains` reads the gains files a suite names per law (its ``gains``
+table, :class:`bench.scenarios.suites.Suite`).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from pathlib import Path
 from bench.errors import InputError
 from bench.scenarios.tables import check_keys, read_toml
 
-__all__ = ["GAINS_KEYS", "gain_overrides", "gains_template", "load_gains"]
+__all__ = ["GAINS_KEYS", "gain_overrides", "gains_template", "load_gains", "suite_gains"]
 
 GAINS_KEYS = ("controller", "gains", "tune")
 
@@ -115,3 +117,31 @@ def gains_template(cls: type) -> str:
         lines += ["", "# Derived gains the report lists; each may be set instead of the fields it is computed from:"]
         lines += [f"# {k} = {_toml(v)}" for k, v in derived.items()]
     return "\n".join(lines) + "\n"
+
+
+def suite_gains(suite, classes: dict[str, type] | None = None) -> dict[str, dict[str, float]]:
+    """The gains a suite names per law (``gains = { law = "file" }``): ``{law: {gain: value}}``.
+
+    Every entry is checked, whether or not the law runs this time: the law is
+    registered (or in ``classes``, name -> class), the file exists, names that
+    law as its ``controller`` and holds gains the law accepts. Bad input is one
+    line naming the suite file and the entry (:class:`bench.errors.InputError`, exit 2).
+    """
+    from bench import registry
+
+    classes = classes or {}
+    out: dict[str, dict[str, float]] = {}
+    for law, path in suite.gains_files().items():
+        where = f"{suite.source or suite.id}: field 'gains.{law}'"
+        try:
+            cls = classes.get(law) or registry.controllers.get(law)
+        except LookupError as exc:
+            raise InputError(f"{where}: found {law!r}, expected a registered controller ({exc})") from None
+        try:
+            name, values = load_gains(path)
+            if name != law:
+                raise InputError(f"gains file {path}: names controller '{name}', expected '{law}'")
+            out[law] = gain_overrides(cls, values, f"gains file {path}")
+        except InputError as exc:
+            raise InputError(f"{where}: {exc}") from None
+    return out

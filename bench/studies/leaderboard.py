@@ -4,11 +4,18 @@ A leaderboard file (``datasets/leaderboards/<id>.toml``, see
 ``datasets/leaderboards/leaderboard.toml``) is a sweep file (:mod:`bench.studies.sweep`:
 controllers, cases, disturbances, replicates, seed, the ``[plant]``,
 ``[disturbance]`` and ``[initial_state]`` dispersions, ``[metrics]``,
-``[variants]``) with a list of ``suites``: for each suite the same sweep runs
-under that suite's settings (control period, actuator set, measurement
-noise), plant parameter set and the controllers' nominal model
-(``datasets/suites/<suite>.toml``), into ``build/leaderboard/<id>-<suite>/``
-(resumable: a rerun computes only what changed). The draws of a replicate
+``[variants]``) with a list of ``suites``: for each suite a sweep runs under
+that suite's settings (control period, actuator set, measurement noise),
+plant and parameter set, the controllers' nominal model and the suite's gains
+files per law (``datasets/suites/<suite>.toml``: the suite ``remus`` runs
+``los`` with its REMUS-scale gains), into ``build/leaderboard/<id>-<suite>/``
+(resumable: a rerun computes only what changed). Its cases and disturbances
+are the file's ``cases`` and ``disturbances`` when it lists them (then for
+every suite), else each suite's own (the paper's three cases and four
+disturbances; the remus suite's four missions and three currents). The plant
+dispersion is the file's ``[plant]`` table on each suite's plant: without
+``coefficients``, each plant's own hydrodynamic coefficients
+(:mod:`bench.studies.sweep`). The draws of a replicate
 are keyed by (sweep id, case, disturbance, replicate), never by the law:
 every law meets exactly the same plants, disturbances, initial states (and
 noise): common random numbers.
@@ -44,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import registry
 from bench.errors import ScenarioError
 from bench.scenarios.tables import data_dir, read_toml
 
@@ -52,6 +60,8 @@ __all__ = ["DEFAULT_OUT", "Leaderboard", "leaderboard_markdown", "leaderboard_pa
 
 DEFAULT_OUT = Path("build/leaderboard")
 _OWN_KEYS = ("suites", "tube", "bootstrap", "reports_file")
+#: keys a leaderboard takes from each suite, never from its own file
+_SUITE_ONLY = ("params", "model", "simulation.actuators", "noise")
 
 
 @dataclass(frozen=True)
@@ -98,22 +108,47 @@ def load_leaderboard(name_or_path: str | Path = "leaderboard") -> Leaderboard:
     if not (isinstance(reports_file, str) and reports_file.endswith(".md") and "/" not in reports_file):
         raise ScenarioError(f"{where}: field 'reports_file': found {reports_file!r}, expected a file name "
                             "ending in .md")
-    if "params" in table:
-        raise ScenarioError(f"{where}: field 'params': a leaderboard takes each suite's plant, expected no 'params'")
+    for key in ("params", "model"):
+        if key in table:
+            raise ScenarioError(f"{where}: field '{key}': a leaderboard takes each suite's plant and model, "
+                                f"expected no '{key}'")
     sweeps = []
     for name in suites:
         try:
             suite = resolve_suite(name)
         except LookupError as exc:
             raise ScenarioError(f"{where}: field 'suites': found {name!r}, expected a suite ({exc})") from None
-        sub = dict(table, id=f"{lb_id}-{suite.id}", params=suite.params)
-        spec = parse_sweep(sub, where)
+        sub = dict(table, id=f"{lb_id}-{suite.id}", params=suite.params, model=suite.model)
+        for key, kind in (("cases", registry.cases), ("disturbances", registry.disturbances)):
+            if key not in table:  # each suite's own (empty in a suite: every registered one)
+                sub[key] = list(getattr(suite, key)) or kind.names()
+        spec = parse_sweep(sub, where, plant=suite.plant)
         sim = suite.simulation
         if spec.simulation.duration is not None:
             sim = replace(sim, duration=spec.simulation.duration)
-        sweeps.append(replace(spec, simulation=sim, title=f"{table.get('title', lb_id)}: suite {suite.id}"))
+        spec = replace(spec, simulation=sim, title=f"{table.get('title', lb_id)}: suite {suite.id}",
+                       variants=_with_suite_gains(spec, suite))
+        sweeps.append(spec)
     return Leaderboard(lb_id, str(table.get("title", "")), where, tuple(suites), tuple(sweeps), float(tube),
                        int(boot), reports_file)
+
+
+def _with_suite_gains(spec, suite) -> tuple:
+    """The sweep's variants with the suite's gains files (``gains = { law = "file" }``) for its plain laws."""
+    from bench.scenarios.gains import suite_gains
+    from bench.studies.sweep import Variant
+
+    if not suite.gains:
+        return spec.variants
+    own = suite_gains(suite)
+    files = suite.gains_files()
+    out = []
+    for name in spec.controllers:
+        v = spec.variant(name)
+        if name == v.base and name in own:  # a plain law: the suite's file (a variant keeps its own)
+            v = Variant(name, name, files[name].as_posix(), tuple(sorted(own[name].items())))
+        out.append(v)
+    return tuple(out)
 
 
 def run_leaderboard(lb: Leaderboard, out: Path = DEFAULT_OUT, workers: int | None = None, progress: bool = True,
@@ -210,7 +245,36 @@ def _fmt(value: float, lo: float = math.nan, hi: float = math.nan, pct: bool = F
 
 def _gains_text(spec, controller: str) -> str:
     v = spec.variant(controller)
-    return f"`{v.gains_file}`" if v.gains_file else "defaults"
+    return f"`{_relative(v.gains_file)}`" if v.gains_file else "defaults"
+
+
+def _relative(path: str) -> str:
+    """A gains file as the page names it: relative to the data folder's parent (``datasets/gains/...``)."""
+    p = Path(path)
+    try:
+        return (Path("datasets") / p.resolve().relative_to(data_dir().resolve())).as_posix()
+    except ValueError:
+        return p.as_posix()
+
+
+def _limits_text(spec) -> str:
+    """The suite's actuator limits in the plant's own inputs (a force and moment, or thrust and rudder angle)."""
+    act = spec.simulation.actuators
+    if act.is_ideal:
+        return "ideal"
+    plant = registry.plants.get(spec.plant_id)
+    (a1, a2), (u1, u2) = plant.input_names, plant.input_units
+    return f"`{act.name}` (|{a1}| <= {act.tau_u_max:.3g} {u1}, |{a2}| <= {act.tau_r_max:.3g} {u2})"
+
+
+def _draws_text(spec) -> str:
+    s = spec
+    return (f"{s.replicates} replicates of each case x disturbance; plant coefficients "
+            f"{', '.join(s.plant.coefficients) or '(none)'} each x U[{1 - s.plant.spread:g}, {1 + s.plant.spread:g}] "
+            f"(the laws keep their nominal model); disturbance amplitudes (and a current's speed) x "
+            f"U[{1 - s.disturbance.amplitude_spread:g}, {1 + s.disturbance.amplitude_spread:g}] and phases + "
+            f"U[-{s.disturbance.phase_spread:.3g}, {s.disturbance.phase_spread:.3g}] rad; initial-state offsets "
+            f"N(0, sigma), sigma = {list(s.initial_state.sigma)} (m, m, rad, m/s, m/s, rad/s); seed {s.seed}")
 
 
 def leaderboard_markdown(lb: Leaderboard, tables: dict[str, Any]) -> str:
@@ -233,29 +297,24 @@ def leaderboard_markdown(lb: Leaderboard, tables: dict[str, Any]) -> str:
              "kernels' ~0.1 us per step is in `reports/perf.md`).", "",
              f"**Intervals**: 95 % percentile bootstrap, {lb.bootstrap} resamples of the case's (disturbance, "
              "replicate) cells, the same resampled cells for every law. Figures to 3 significant digits.", "",
-             "**Draws** (per replicate, keyed by sweep, case, disturbance and replicate, never by the law): "
-             f"{s.replicates} replicates of each case x disturbance; plant coefficients "
-             f"{', '.join(s.plant.coefficients)} each x U[{1 - s.plant.spread:g}, {1 + s.plant.spread:g}] "
-             f"(the laws keep their nominal model); disturbance amplitudes x U[{1 - s.disturbance.amplitude_spread:g}, "
-             f"{1 + s.disturbance.amplitude_spread:g}] and phases + U[-{s.disturbance.phase_spread:.3g}, "
-             f"{s.disturbance.phase_spread:.3g}] rad; initial-state offsets N(0, sigma), sigma = "
-             f"{list(s.initial_state.sigma)} (m, m, rad, m/s, m/s, rad/s); seed {s.seed}.", ""]
-    lines += ["## Laws and gains", "", "| law | base | gains |", "|---|---|---|"]
+             "**Draws** per replicate, keyed by sweep, case, disturbance and replicate, never by the law (each "
+             "suite's plant coefficients are its own plant's; the figures per suite below).", ""]
+    lines += ["## Laws and gains", "", "| law | base | " + " | ".join(f"gains, suite `{n}`" for n in lb.suites) + " |",
+              "|---|---|" + "---|" * len(lb.suites)]
     for c in s.controllers:
         v = s.variant(c)
-        lines.append(f"| `{c}` | `{v.base}` | {_gains_text(s, c)} |")
+        lines.append(f"| `{c}` | `{v.base}` | " + " | ".join(_gains_text(sp, c) for sp in lb.sweeps) + " |")
     lines.append("")
     for suite, spec in zip(lb.suites, lb.sweeps):
         df = tables[suite]
         sim = spec.simulation
-        act = sim.actuators
+        model = spec.model.name if spec.model is not None else "paper"
         lines += [f"## Suite `{suite}`", "",
-                  f"Plant `{spec.params.name}`; control period {sim.control_period:g} s; actuators "
-                  + ("ideal" if act.is_ideal else f"`{act.name}` (|tau_u| <= {act.tau_u_max:g} N, "
-                                                   f"|tau_r| <= {act.tau_r_max:g} N m)") + "; "
+                  f"Plant `{spec.plant_id}`, parameter set `{spec.params.name}`; the laws' nominal model "
+                  f"`{model}`; control period {sim.control_period:g} s; actuators {_limits_text(spec)}; "
                   f"measurement noise {'none' if sim.noise.is_zero else 'on (the suite file)'}; "
                   f"{len(spec.disturbances)} disturbances ({', '.join(d.id for d in spec.disturbances)}) x "
-                  f"{spec.replicates} replicates per case.", ""]
+                  f"{spec.replicates} replicates per case. Draws: {_draws_text(spec)}.", ""]
         for case in case_order(df["case"].unique()):
             sub = df[df["case"] == case].sort_values("rank")
             lines += [f"### `{case}`", "",

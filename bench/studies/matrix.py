@@ -39,7 +39,10 @@ suite's, else ``remus-3dof``; ``params`` and ``model`` name parameter sets of
 that plant. The controllers are built on their nominal model (``model``,
 default the suite's, else the plant's first set), with the gains of ``gains``
 (a file ``bench tune`` writes, or in Python a mapping ``{controller: {gain:
-value}}``) for the controller it names.
+value}}``) for the controller it names. A suite may name a gains file per law
+(its ``gains`` table: the suite ``remus`` runs ``los`` with
+``datasets/gains/los-remus.toml``); ``gains`` given here replaces the suite's
+for the law it names.
 
 Before anything runs, every case's reference is checked for feasibility
 (:func:`bench.scenarios.feasibility.reference_warnings`, against the run's plant and
@@ -71,7 +74,7 @@ from bench.scenarios.disturbances import resolve_disturbance
 from bench.scenarios.operation import Noise, parse_actuators, parse_noise
 from bench.scenarios.references import resolve_case
 from bench.scenarios.settings import DEFAULT_PLANT, SimSettings, load_scenario, run_duration
-from bench.scenarios.suites import Suite, resolve_suite
+from bench.scenarios.suites import Suite, resolve_model, resolve_suite
 from bench.sim.harness import RunResult, simulate_batch
 from bench.studies.budget import Budget, RunShape, check_budget, estimate
 
@@ -289,6 +292,12 @@ def plan_runs(*, controllers: Any = None, cases: Any = None, disturbances: Any =
         if name not in names:
             raise InputError(f"gains for controller '{name}' ({gains if isinstance(gains, (str, Path)) else 'option'}"
                              f"): '{name}' is not among the run's controllers ({', '.join(names)})")
+    if suite_obj is not None and suite_obj.gains:  # the suite's gains files, per law; --gains replaces a law's
+        from bench.scenarios.gains import suite_gains
+
+        by_class = {c.name: c for c in ctrl_classes}
+        own = suite_gains(suite_obj, by_class)
+        gains_map = {law: g for law, g in own.items() if law in by_class} | gains_map
     case_objs = [resolve_case(n) for n in case_names]
     dist_objs = [resolve_disturbance(n) for n in dist_names]
     for label, items in (("case", case_objs), ("disturbance", dist_objs)):
@@ -323,15 +332,6 @@ def plan_runs(*, controllers: Any = None, cases: Any = None, disturbances: Any =
     plan.warnings = {c.id: reference_warnings(c, durations[c.id], params_obj, settings.actuators, plant=plant_obj)
                      + common for c in case_objs}
     return plan
-
-
-def resolve_model(name: str | None, plant: Any):
-    """The controllers' nominal model: a parameter set of ``plant`` (default: its default set), or
-    ``"PLANT:SET"``, a set of another plant (the suite ``remus``: ``remus-3dof:paper`` on ``remus-prestero``)."""
-    if name and ":" in name:
-        other, _, set_name = name.partition(":")
-        return registry.plants.get(other).params(set_name or None)
-    return plant.params(name)
 
 
 def check_laws(plan: Plan) -> None:

@@ -4,14 +4,23 @@ A sweep (``datasets/sweeps/<id>.toml``, see ``datasets/sweeps/example.toml``)
 runs every listed controller on ``replicates`` random draws of every listed
 case x disturbance. A draw perturbs
 
-* the plant: each listed coefficient (by default the six hydrodynamic ones,
-  ``X_u, Y_v, N_r, X_udot, Y_vdot, N_rdot``) multiplied by a factor uniform in
-  ``[1 - spread, 1 + spread]`` (:meth:`plants.remus.RemusParams.scaled`); the
-  controllers keep their nominal model, so this is model uncertainty;
+* the plant: each listed coefficient of the sweep's plant (``--plant``; by
+  default the plant's hydrodynamic ones, its parameter class's
+  ``HYDRODYNAMIC``: on ``remus-3dof`` ``X_u, Y_v, N_r, X_udot, Y_vdot,
+  N_rdot``, on ``remus-prestero`` the cross-flow drag, added mass and lift
+  terms ``X_uu, Y_vv, N_rr, X_udot, Y_vdot, N_rdot, Y_uv, N_uv, Y_ur, N_ur``)
+  multiplied by a factor uniform in ``[1 - spread, 1 + spread]`` (the
+  parameter set's ``scaled``); the controllers keep their nominal model
+  (``model``: default each law's own, the paper's Table 1; a parameter set or
+  ``"PLANT:SET"`` as in a suite), so this is model uncertainty;
 * the disturbance: each channel's amplitudes (``bias``, ``cos_amplitude``,
   ``sin_amplitude``, ``pulse_amplitude``) multiplied by a factor uniform in
   ``[1 - amplitude_spread, 1 + amplitude_spread]`` and its ``phase`` shifted by
-  a uniform draw in ``[-phase_spread, phase_spread]`` (rad);
+  a uniform draw in ``[-phase_spread, phase_spread]`` (rad); an ocean current's
+  speed and Gauss-Markov spread by the first channel's factor (its direction is
+  the scenario's: ``current-0.3`` crosses the first leg), and each replicate
+  meets its own realisation of a varying current (keyed by replicate as the
+  measurement noise is);
 * the initial state: a normal offset with standard deviations ``sigma``
   (m, m, rad, m/s, m/s, rad/s).
 
@@ -77,8 +86,7 @@ __all__ = [
     "summary_table",
 ]
 
-HYDRODYNAMIC = ("X_u", "Y_v", "N_r", "X_udot", "Y_vdot", "N_rdot")
-PLANT_FIELDS = tuple(f.name for f in fields(RemusParams) if f.name != "name")
+HYDRODYNAMIC = RemusParams.HYDRODYNAMIC  #: the paper plant's default dispersion (each plant has its own)
 DEFAULT_REPORT_METRICS = ("ss_rms_error", "max_error", "settling_time")
 DEFAULT_OUT = Path("build/sweeps")
 FORMAT_VERSION = 1
@@ -96,19 +104,29 @@ def _names(name: str, value: Any, allow_empty: bool = False) -> None:
 
 @dataclass(frozen=True)
 class PlantDispersion:
-    """Each listed coefficient times ``U[1 - spread, 1 + spread]``."""
+    """Each listed coefficient times ``U[1 - spread, 1 + spread]``.
 
-    coefficients: tuple[str, ...] = HYDRODYNAMIC
+    ``coefficients``: names of the sweep plant's parameters; ``None`` (not
+    given) is the plant's own default, its parameter class's ``HYDRODYNAMIC``,
+    resolved (and any list checked against the plant) by :func:`parse_sweep`.
+    """
+
+    coefficients: tuple[str, ...] | None = None
     spread: float = num("", 0.2, "nonnegative", "relative half-width of the uniform factor")
 
     def __post_init__(self) -> None:
-        _names("coefficients", self.coefficients, allow_empty=True)
-        unknown = [c for c in self.coefficients if c not in PLANT_FIELDS]
-        if unknown:
-            raise FieldProblem("coefficients", list(self.coefficients), f"names among: {', '.join(PLANT_FIELDS)}")
+        if self.coefficients is not None:
+            _names("coefficients", self.coefficients, allow_empty=True)
+            object.__setattr__(self, "coefficients", tuple(self.coefficients))
         if self.spread >= 1.0:
             raise FieldProblem("spread", self.spread, "a number in [0, 1) (a factor must stay positive)")
-        object.__setattr__(self, "coefficients", tuple(self.coefficients))
+
+
+def plant_coefficients(params: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """``(every coefficient name, the default dispersed ones)`` of a plant's parameter set."""
+    known = tuple(params.units())
+    default = tuple(getattr(type(params), "HYDRODYNAMIC", known))
+    return known, default
 
 
 @dataclass(frozen=True)
@@ -169,9 +187,10 @@ class Variant:
     gains_file: str = ""  #: the gains file (``bench tune`` writes them), empty for the defaults
     overrides: tuple[tuple[str, float], ...] = ()  #: gain name -> value, from the file
 
-    def build(self, cls=None):
-        """The law with these gains, labelled :attr:`name`."""
-        ctrl = (cls or registry.controllers.get(self.base))(**dict(self.overrides))
+    def build(self, cls=None, model=None):
+        """The law with these gains (on ``model``, default its own), labelled :attr:`name`."""
+        cls = cls or registry.controllers.get(self.base)
+        ctrl = cls(**dict(self.overrides)) if model is None else cls(model=model, **dict(self.overrides))
         if self.name != self.base:
             ctrl.name = self.name  # the runs carry the variant's name
         return ctrl
@@ -234,6 +253,9 @@ class SweepFile:
     cases: tuple[str, ...] = ("line", "offset-line", "circle")
     disturbances: tuple[str, ...] = ("none",)
     params: str = field(default="paper", metadata={"check": "str"})
+    #: the laws' nominal model: "" (each law's default, the paper's Table 1), a parameter set of the plant,
+    #: or "PLANT:SET" (:func:`bench.scenarios.suites.resolve_model`)
+    model: str = field(default="", metadata={"check": "str"})
     replicates: int = field(default=10, metadata={"check": "int"})
     seed: int = field(default=0, metadata={"check": "int"})
     chunk_size: int = field(default=500, metadata={"check": "int"})
@@ -261,7 +283,7 @@ class SweepSpec:
     controllers: tuple[str, ...]
     cases: tuple[Case, ...]
     disturbances: tuple[Disturbance, ...]
-    params: RemusParams
+    params: Any  #: the plant's parameter set (:class:`plants.remus.RemusParams` on remus-3dof)
     replicates: int
     seed: int
     chunk_size: int
@@ -274,6 +296,7 @@ class SweepSpec:
     plant_id: str = "remus-3dof"  #: the registered plant (``--plant``); ``params`` is one of its sets
     #: the laws by run name (``smc``, ``smc@tuned``); empty: each controller with its defaults
     variants: tuple[Variant, ...] = ()
+    model: Any = None  #: the laws' nominal model (a parameter set); None: each law's default
 
     def variant(self, controller: str) -> Variant:
         """The :class:`Variant` a controller name of this sweep runs as."""
@@ -284,7 +307,13 @@ class SweepSpec:
 
     @property
     def duration(self) -> float:
-        return self.simulation.duration if self.simulation.duration is not None else self.cases[0].duration
+        """The longest run (s): the settings' duration, else the longest case's."""
+        return self.simulation.duration if self.simulation.duration is not None else \
+            max(c.duration for c in self.cases)
+
+    def case_duration(self, index: int) -> float:
+        """The run length of case ``index`` (s): the settings' duration, else the case's own."""
+        return self.simulation.duration if self.simulation.duration is not None else self.cases[index].duration
 
     def cells(self) -> list[tuple[int, int, int]]:
         """``(case index, disturbance index, replicate)`` of every run of one controller, in order."""
@@ -298,7 +327,8 @@ class SweepSpec:
         """What defines a controller's chunks: change any of it and they are recomputed."""
         var = self.variant(controller)
         ident = {
-            "format": FORMAT_VERSION, "id": self.id, "controller": controller, "config": _controller_config(var),
+            "format": FORMAT_VERSION, "id": self.id, "controller": controller,
+            "config": _controller_config(var, self.model),
             "cases": [c.as_dict() for c in self.cases], "disturbances": [d.as_dict() for d in self.disturbances],
             "params": self.params.as_dict(), "replicates": self.replicates, "seed": self.seed,
             "chunk_size": self.chunk_size, "simulation": self.simulation.as_dict(), "plant": asdict(self.plant),
@@ -310,11 +340,11 @@ class SweepSpec:
         return hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:24]
 
 
-def _controller_config(variant: Variant) -> dict[str, Any]:
+def _controller_config(variant: Variant, model=None) -> dict[str, Any]:
     """What defines a law's runs: its class, gains, model and the source of its module (a code change reruns)."""
     import inspect
 
-    ctrl = variant.build()
+    ctrl = variant.build(model=model)
     config = ctrl.config()
     try:
         source = hashlib.sha256(Path(inspect.getsourcefile(type(ctrl)) or "").read_bytes()).hexdigest()[:16]
@@ -390,24 +420,42 @@ def parse_sweep(table: dict[str, Any], where: str, plant: str | None = None) -> 
     except LookupError as exc:
         raise ScenarioError(f"{where}: field 'params': found {head.params!r}, expected a parameter set ({exc})") \
             from None
+    model = None
+    if head.model:
+        from bench.scenarios.suites import resolve_model
+
+        try:
+            model = resolve_model(head.model, plant_obj)
+        except LookupError as exc:
+            raise ScenarioError(f"{where}: field 'model': found {head.model!r}, expected a parameter set of "
+                                f"'{plant_obj.name}' or 'PLANT:SET' ({exc})") from None
+    known, default = plant_coefficients(params)  # the dispersion names coefficients of *this* plant
+    dispersion = parts["plant"]
+    if dispersion.coefficients is None:
+        dispersion = replace(dispersion, coefficients=default)
+    unknown = [c for c in dispersion.coefficients if c not in known]
+    if unknown:
+        raise ScenarioError(f"{where}: field 'plant.coefficients': found {list(dispersion.coefficients)!r}, "
+                            f"expected names among the coefficients of plant '{plant_obj.name}': "
+                            f"{', '.join(known)} (or leave it out: its default, {', '.join(default)})")
     sim = parts["simulation"]
-    if sim.duration is None and len({c.duration for c in cases}) > 1:
-        raise ScenarioError(f"{where}: field 'simulation.duration': missing, expected a duration (s) "
-                            f"when the cases' durations differ ({sorted({c.duration for c in cases})})")
-    duration = sim.duration if sim.duration is not None else cases[0].duration
-    n = round(duration / sim.control_period)
-    if abs(n * sim.control_period - duration) > 1e-9 * max(duration, 1.0):
-        raise ScenarioError(f"{where}: field 'simulation.duration': found {duration!r}, "
-                            f"expected a multiple of control_period = {sim.control_period!r} s")
-    if parts["metrics"].ss_window > duration:
+    # without a [simulation] duration each case runs its own length (the missions: 80-180 s); chunks never mix two
+    durations = [sim.duration] if sim.duration is not None else sorted({c.duration for c in cases})
+    for duration in durations:
+        n = round(duration / sim.control_period)
+        if abs(n * sim.control_period - duration) > 1e-9 * max(duration, 1.0):
+            field_name = "simulation.duration" if sim.duration is not None else "cases"
+            raise ScenarioError(f"{where}: field '{field_name}': found a duration of {duration!r} s, "
+                                f"expected a multiple of control_period = {sim.control_period!r} s")
+    if parts["metrics"].ss_window > min(durations):
         raise ScenarioError(f"{where}: field 'metrics.ss_window': found {parts['metrics'].ss_window!r}, "
-                            f"expected at most the duration ({duration!r} s)")
+                            f"expected at most the duration ({min(durations)!r} s)")
     return SweepSpec(id=head.id, title=head.title, description=head.description, source=where,
                      controllers=head.controllers, cases=cases, disturbances=disturbances, params=params,
                      replicates=head.replicates, seed=head.seed, chunk_size=head.chunk_size, simulation=sim,
-                     plant=parts["plant"], disturbance=parts["disturbance"], initial_state=parts["initial_state"],
+                     plant=dispersion, disturbance=parts["disturbance"], initial_state=parts["initial_state"],
                      metrics=parts["metrics"], report=parts["report"], plant_id=plant_obj.name,
-                     variants=variants)
+                     variants=variants, model=model)
 
 
 # ---------------------------------------------------------------------------
@@ -460,8 +508,12 @@ def _perturbed_disturbance(d: Disturbance, dr: Draw) -> Disturbance:
         return replace(ch, bias=ch.bias * a, cos_amplitude=ch.cos_amplitude * a, sin_amplitude=ch.sin_amplitude * a,
                        pulse_amplitude=ch.pulse_amplitude * a, phase=ch.phase + ph)
 
+    current = d.current
+    if current is not None:  # the current's strength by the first channel's factor; its direction is the scenario's
+        a = dr.amplitude_factors[0]
+        current = replace(current, speed=current.speed * a, gm_std=current.gm_std * a)
     return replace(d, d_1=channel(d.d_1, dr.amplitude_factors[0], dr.phase_shifts[0]),
-                   d_2=channel(d.d_2, dr.amplitude_factors[1], dr.phase_shifts[1]))
+                   d_2=channel(d.d_2, dr.amplitude_factors[1], dr.phase_shifts[1]), current=current)
 
 
 # ---------------------------------------------------------------------------
@@ -492,14 +544,14 @@ class ChunkResult:
 _LOCAL = threading.local()
 
 
-def _controller(name: str, cls=None, variant: Variant | None = None):
-    """One instance per thread and controller (the LQR caches its designs on the instance)."""
+def _controller(name: str, cls=None, variant: Variant | None = None, model=None):
+    """One instance per thread, controller and model (the LQR caches its designs on the instance)."""
     cache = getattr(_LOCAL, "controllers", None)
     if cache is None:
         cache = _LOCAL.controllers = {}
-    key = (name, variant)
+    key = (name, variant, model)
     if key not in cache:
-        cache[key] = (variant or Variant(name, name)).build(cls)
+        cache[key] = (variant or Variant(name, name)).build(cls, model)
     return cache[key]
 
 
@@ -509,7 +561,7 @@ def run_chunk(job: ChunkJob) -> ChunkResult:
 
     t0 = time.perf_counter()
     spec = job.spec
-    ctrl = _controller(job.controller, job.cls, job.spec.variant(job.controller))
+    ctrl = _controller(job.controller, job.cls, job.spec.variant(job.controller), spec.model)
     plant = registry.plants.get(spec.plant_id)
     cases, dists, params, x0, draws = [], [], [], [], []
     for ci, di, rep in job.cells:
@@ -529,9 +581,9 @@ def run_chunk(job: ChunkJob) -> ChunkResult:
     for idx, keep in ((rest_idx, False), (traced_idx, True)):
         if not idx:
             continue
-        # with noise, each replicate meets its own draw (keyed by seed, case, disturbance, replicate), the same
-        # for every law: common random numbers
-        noise = None if spec.simulation.noise.is_zero else [job.cells[k][2] for k in idx]
+        # each replicate meets its own noise and varying current (keyed by seed, case, disturbance, replicate),
+        # the same for every law: common random numbers (without noise or a varying current nothing is drawn)
+        noise = [job.cells[k][2] for k in idx]
         out = simulate_batch(ctrl, [cases[k] for k in idx], [dists[k] for k in idx], [params[k] for k in idx],
                              spec.simulation, X0[:, idx], keep_trace=keep, plant=plant, noise_replicates=noise,
                              **options)
@@ -610,7 +662,8 @@ def check_sweep_budget(spec: SweepSpec, workers: int | None = None, keep_traces:
     shape = RunShape(spec.duration, s.dt, s.control_period, s.rate, signals, not s.noise.is_zero, keep_trace=True)
     bare = RunShape(spec.duration, s.dt, s.control_period, s.rate, signals, not s.noise.is_zero, keep_trace=False)
     b = estimate([shape] * kept + [bare] * (in_flight - kept))
-    steps = runs * spec.duration / s.dt
+    steps = len(spec.controllers) * spec.replicates * len(spec.disturbances) * \
+        sum(spec.case_duration(i) for i in range(len(spec.cases))) / s.dt
     from dataclasses import replace as _replace
 
     check_budget(_replace(b, steps=steps, runs=runs), max_memory, max_steps, what=f"sweep '{spec.id}'",
@@ -619,11 +672,20 @@ def check_sweep_budget(spec: SweepSpec, workers: int | None = None, keep_traces:
 
 
 def plan_jobs(spec: SweepSpec, keep_traces: int = 0, engine: str = "auto") -> list[ChunkJob]:
+    """The chunks of every controller: ``chunk_size`` consecutive cells, never two run lengths in one chunk
+    (an engine batch has one duration); with one run length, plain slices of :meth:`SweepSpec.cells`."""
     cells = spec.cells()
     n = spec.chunk_size
+    groups: list[list] = []
+    for cell in cells:  # consecutive cells of one run length (the cells are ordered case by case)
+        if groups and spec.case_duration(groups[-1][-1][0]) == spec.case_duration(cell[0]):
+            groups[-1].append(cell)
+        else:
+            groups.append([cell])
+    chunks = [tuple(g[k * n:(k + 1) * n]) for g in groups for k in range(math.ceil(len(g) / n))]
     classes = {c: registry.controllers.get(spec.variant(c).base) for c in spec.controllers}
-    return [ChunkJob(spec, ctrl, k, tuple(cells[k * n:(k + 1) * n]), keep_traces, engine, classes[ctrl])
-            for ctrl in spec.controllers for k in range(math.ceil(len(cells) / n))]
+    return [ChunkJob(spec, ctrl, k, chunk, keep_traces, engine, classes[ctrl])
+            for ctrl in spec.controllers for k, chunk in enumerate(chunks)]
 
 
 class _LocalExecutor:
@@ -811,9 +873,13 @@ def summary_markdown(spec: SweepSpec, table) -> str:
              f"Regenerated by `bench sweep {Path(s.source).as_posix()}`. {s.description}".rstrip(), "",
              f"- runs: {len(s.controllers)} controllers x {len(s.cases)} cases x {len(s.disturbances)} disturbances "
              f"x {s.replicates} replicates = {len(s.controllers) * s.runs_per_controller()}, "
-             f"{s.duration:g} s each (dt {s.simulation.dt:g} s, control period {s.simulation.control_period:g} s)",
+             + (f"{s.duration:g} s each" if len({s.case_duration(i) for i in range(len(s.cases))}) == 1 else
+                "each case its own length (" + ", ".join(f"{c.id} {s.case_duration(i):g} s"
+                                                        for i, c in enumerate(s.cases)) + ")")
+             + f" (dt {s.simulation.dt:g} s, control period {s.simulation.control_period:g} s)",
              f"- plant: {', '.join(s.plant.coefficients) or '(none)'} each x U[{1 - s.plant.spread:g}, "
-             f"{1 + s.plant.spread:g}] (controllers keep the nominal `{s.params.name}` model)",
+             f"{1 + s.plant.spread:g}] of plant `{s.plant_id}` (`{s.params.name}`); the controllers keep their "
+             f"nominal model (`{s.model.name if s.model is not None else 'paper'}`)",
              f"- disturbances ({', '.join(d.id for d in s.disturbances)}): amplitudes x "
              f"U[{1 - s.disturbance.amplitude_spread:g}, {1 + s.disturbance.amplitude_spread:g}], phases + "
              f"U[-{s.disturbance.phase_spread:g}, {s.disturbance.phase_spread:g}] rad",
