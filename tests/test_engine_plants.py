@@ -314,3 +314,50 @@ def test_hybrid_on_an_allocated_plant_and_a_law_that_raises():
     assert (r.status, r.t_end, r.message) == (s.status, s.t_end, s.message) == (
         "error", 0.3, "ArithmeticError: no at t = 0.300 s")
     assert_same_run(r, s)
+
+
+# --- a compute() law's batch shared with a worker process (bench.studies.matrix.run_plan) ----------------------
+def test_run_plan_shares_a_compute_only_batch_with_a_worker_and_the_runs_are_one_batchs(monkeypatch):
+    """Half of a compute()-only law's batch runs in a spawned worker: the runs, in plan order, equal one batch's."""
+    import concurrent.futures as cf
+
+    from bench.studies.matrix import run_plan
+
+    submitted = []
+    real_submit = cf.ProcessPoolExecutor.submit
+
+    def spy(self, fn, *args, **kwargs):
+        submitted.append(len(args[3]))  # the cases sent to the worker
+        return real_submit(self, fn, *args, **kwargs)
+
+    monkeypatch.setattr(cf.ProcessPoolExecutor, "submit", spy)
+    monkeypatch.setattr("os.cpu_count", lambda: 2)
+    cases, dists = [LINE, OFFSET, CIRCLE], [NONE, PULSE]
+    settings = _realistic_settings(0.6)
+    shared = run_plan([SampledComputeOnlySMC, PaperSMC], cases, dists, None, settings, progress=False)
+    assert submitted == [3], "half of the compute()-only law's 6 runs went to the worker, none of the compiled law's"
+    monkeypatch.setenv("AUV_BENCH_WORKERS", "0")
+    alone = run_plan([SampledComputeOnlySMC, PaperSMC], cases, dists, None, settings, progress=False)
+    assert submitted == [3], "AUV_BENCH_WORKERS=0: no worker"
+    assert [(r.controller, r.case, r.disturbance) for r in shared] == \
+        [(r.controller, r.case, r.disturbance) for r in alone] == \
+        [(law.name, c.id, d.id) for law in (SampledComputeOnlySMC, PaperSMC) for c in cases for d in dists]
+    for a, b in zip(shared, alone):
+        assert_same_run(a, b)
+
+
+def test_run_plan_runs_a_law_the_worker_cannot_take_here(monkeypatch):
+    """A law that does not pickle (a local class) is run in this process: same runs as without a worker."""
+    from bench.studies.matrix import run_plan
+
+    class Local(SampledComputeOnlySMC):
+        name = "smc-local"
+
+    monkeypatch.setattr("os.cpu_count", lambda: 2)
+    settings = _realistic_settings(0.3)
+    shared = run_plan([Local], [LINE, CIRCLE], [NONE], None, settings, progress=False)
+    monkeypatch.setenv("AUV_BENCH_WORKERS", "0")
+    alone = run_plan([Local], [LINE, CIRCLE], [NONE], None, settings, progress=False)
+    assert [r.case for r in shared] == ["line", "circle"] and all(r.status == "ok" for r in shared)
+    for a, b in zip(shared, alone):
+        assert_same_run(a, b)

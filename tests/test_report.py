@@ -385,3 +385,21 @@ def test_run_requires_one_cell():
         build_figure("path", [r, dataclasses.replace(r, case="circle")])
     with pytest.raises(ValueError, match="kind: found 'map'"):
         build_figure("map", [r])
+
+
+def test_page_inside_the_repository_links_the_claims_source_and_the_data_card(folders):
+    """A page written inside a clone links the files it names (the claims' source, the data card), and they exist."""
+    from bench.analysis.claims import judge_claims
+
+    runs_dir, _ = folders
+    pairs = load_runs(runs_dir)
+    df = metrics_table(pairs)
+    claims = judge_claims(pairs)
+    assert claims, "the paper suite's claims apply to these runs"
+    repo = Path(__file__).resolve().parents[1]
+    page_dir = repo / "build" / "test-page-links"
+    text = readme_markdown(runs_dir, page_dir, [s for _, s in pairs], df, claims, {}, manifest_copy=None)
+    links = {Path(link.split("#", 1)[0]).as_posix() for link in _links(text)}
+    assert "../../bench/analysis/claims.py" in links and "../../datasets/README.md" in links
+    for link in (x for x in links if x.startswith("../")):  # the rest are written beside the page
+        assert (page_dir / link).resolve().exists(), f"broken link {link}"

@@ -200,9 +200,9 @@ def _claims(claims: Sequence[ClaimResult], page_dir: Path) -> list[str]:
                 "None of the paper's claims applies to these runs: their suite declares none (each of the paper's "
                 "thresholds is a statement about its ideal simulation). Read the comparison in the metrics below.", ""]
     n = sum(r.passed for r in claims)
-    source = Path(__file__).resolve().parent / "claims.py"
+    source = Path(__file__).resolve().parents[1] / "analysis" / "claims.py"
     link = _rel_link(source, page_dir)
-    where = f"[`bench/claims.py`]({link})" if link else "`bench/claims.py`"
+    where = f"[`bench/analysis/claims.py`]({link})" if link else "`bench/analysis/claims.py`"
     return ["## The paper's claims (`bench check`)", "",
             f"{n} of {len(claims)} claims hold on this results folder. Each claim is judged on the worst of the "
             "runs it covers; a covered run that is missing or stopped early fails it (except where the claim is "
@@ -387,7 +387,7 @@ def readme_markdown(runs_dir: str | Path, reports_dir: str | Path, summaries: Se
     runs_dir, page_dir = Path(runs_dir), Path(reports_dir)
     info = summarise_runs(summaries)
     manifest_link = _local_link(manifest_copy, page_dir)
-    card = Path(__file__).resolve().parent.parent / "datasets" / "README.md"
+    card = Path(__file__).resolve().parents[2] / "datasets" / "README.md"
     card_link = _rel_link(card, page_dir)
     card_text = f"[`datasets/README.md`]({card_link}#metrics)" if card_link else "`datasets/README.md`"
     titles = {k: c.get("title", "") for k, c in info["cases"].items()}

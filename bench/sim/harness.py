@@ -362,3 +362,19 @@ def simulate(controller: Controller, case: Case, disturbance: Disturbance, param
     """One run: :func:`simulate_batch` with ``B = 1`` (same keyword options)."""
     x0 = None if initial_state is None else np.asarray(initial_state, float).reshape(6, 1)
     return simulate_batch(controller, [case], [disturbance], params, settings, x0, **options)[0]
+
+
+def simulate_part(cls, overrides, model, cases, disturbances, params, settings, plant_name=None):
+    """:func:`simulate_batch` of a law built in this process (a worker's share of a batch).
+
+    ``cls(model=model, **overrides)`` (``cls(**overrides)`` when ``model`` is
+    None) on the plant registered as ``plant_name`` (default remus-3dof):
+    everything arrives by value or by name, so a spawned process can run it
+    (:func:`bench.studies.matrix.run_plan`); it imports no more than the
+    simulation needs.
+    """
+    from bench import registry
+
+    ctrl = cls(model=model, **overrides) if model is not None else cls(**overrides)
+    plant = registry.plants.get(plant_name) if plant_name is not None else None
+    return simulate_batch(ctrl, cases, disturbances, params, settings, plant=plant)

@@ -75,7 +75,7 @@ from bench.scenarios.operation import Noise, parse_actuators, parse_noise
 from bench.scenarios.references import resolve_case
 from bench.scenarios.settings import DEFAULT_PLANT, SimSettings, load_scenario, run_duration
 from bench.scenarios.suites import Suite, resolve_model, resolve_suite
-from bench.sim.harness import RunResult, simulate_batch
+from bench.sim.harness import RunResult, simulate_batch, simulate_part
 from bench.studies.budget import Budget, RunShape, check_budget, estimate
 
 __all__ = ["DEFAULT_OUT", "DEFAULT_REPORTS", "DEFAULT_SINGLE_OUT", "Plan", "apply_options", "execute", "resolve_model",
@@ -383,29 +383,87 @@ def run_plan(controllers, cases, disturbances, params, settings, progress: bool 
     ``config["warnings"]``; ``plant`` (default remus-3dof) is passed to
     :func:`bench.sim.harness.simulate_batch`. ``progress``: a progress bar on
     stderr, shown only when stderr is a terminal.
+
+    A law without a compiled kernel (its ``compute()`` runs in Python: the
+    NMPC) keeps one core busy while the other idles; on a machine with more
+    than one CPU half of each of its batches runs in a worker process
+    (spawned, started first so that its start-up overlaps the compiled laws)
+    while this process runs the rest. Every element of a batch is
+    independent (its own law state, seeded draws per cell), so the runs are
+    those of one batch; the order of the results is the plan's. If the
+    worker cannot take the work (a law that does not pickle, a worker that
+    dies), this process runs it.
     """
+    import os
+
     from tqdm import tqdm
 
     gains = gains or {}
-    results: list[RunResult] = []
     cells = [(c, d) for c in cases for d in disturbances]
     bar = tqdm(total=len(controllers) * len(cells), unit="run", file=sys.stderr, desc="simulating",
                disable=not (progress and sys.stderr.isatty()))
+    jobs = []  # (cls, cells of one run length)
     for cls in controllers:
         groups: dict[float, list] = {}
         for c, d in cells:
             groups.setdefault(settings.duration or c.duration, []).append((c, d))
+        jobs += [(cls, group) for group in groups.values()]
+
+    def build(cls):
         overrides = gains.get(cls.name, {})
-        for group in groups.values():
-            ctrl = cls(model=model, **overrides) if model is not None else cls(**overrides)
-            batch = simulate_batch(ctrl, [c for c, _ in group], [d for _, d in group], params, settings,
-                                   plant=plant)
-            if warnings is not None:
-                for r in batch:
-                    r.config["warnings"] = list(warnings.get(r.case, []))
-            results.extend(batch)
-            bar.update(len(batch))
+        return cls(model=model, **overrides) if model is not None else cls(**overrides)
+
+    plant_name = getattr(plant, "name", None)
+    offload = (os.cpu_count() or 1) > 1 and os.environ.get("AUV_BENCH_WORKERS", "") != "0" \
+        and (plant is None or (plant_name is not None and registry.plants.get(plant_name) is plant))
+    remote: dict[int, tuple[int, Any]] = {}  # job index -> (elements run here, future of the rest)
+    pool = None
+    if offload and any(getattr(cls, "kernel", None) is None and len(g) > 1 for cls, g in jobs):
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+    batches: list[list[RunResult] | None] = [None] * len(jobs)
+    try:
+        if pool is not None:
+            for j, (cls, group) in enumerate(jobs):
+                if getattr(cls, "kernel", None) is None and len(group) > 1:
+                    k = len(group) // 2
+                    rest = group[k:]
+                    try:
+                        fut = pool.submit(simulate_part, cls, gains.get(cls.name, {}), model,
+                                          [c for c, _ in rest], [d for _, d in rest], params, settings, plant_name)
+                    except Exception:  # noqa: BLE001  (the pool is gone: run it here)
+                        continue
+                    remote[j] = (k, fut)
+        for j, (cls, group) in enumerate(jobs):  # the compiled laws first, while the worker starts
+            if j in remote:
+                continue
+            batches[j] = simulate_batch(build(cls), [c for c, _ in group], [d for _, d in group], params, settings,
+                                        plant=plant)
+            bar.update(len(batches[j]))
+        for j, (k, fut) in remote.items():
+            cls, group = jobs[j]
+            here = simulate_batch(build(cls), [c for c, _ in group[:k]], [d for _, d in group[:k]], params, settings,
+                                  plant=plant)
+            try:
+                there = fut.result()
+            except Exception:  # noqa: BLE001  (pickling or the worker failed: the same runs, here)
+                rest = group[k:]
+                there = simulate_batch(build(cls), [c for c, _ in rest], [d for _, d in rest], params, settings,
+                                       plant=plant)
+            batches[j] = here + there
+            bar.update(len(batches[j]))
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
     bar.close()
+    results: list[RunResult] = []
+    for (cls, group), batch in zip(jobs, batches):
+        if warnings is not None:
+            for r in batch:
+                r.config["warnings"] = list(warnings.get(r.case, []))
+        results.extend(batch)
     return results
 
 
