@@ -4,6 +4,7 @@ machine, plugins that cannot break the benchmark, a wheel and a headless viewer,
 from __future__ import annotations
 
 import json
+import re
 import os
 import shutil
 import socket
@@ -663,3 +664,19 @@ def test_a_reader_that_leaves_early_gets_no_traceback():
     err = proc.stderr.decode()
     assert proc.returncode == 141, (proc.returncode, err)
     assert "Traceback" not in err and "BrokenPipeError" not in err, err
+
+
+def test_perf_profiles_hold_no_absolute_path():
+    """`bench perf` prints cProfile tables into the committed reports/perf.md: paths relative to the repository,
+    the environment and Python's own folders, no absolute path."""
+    import sys
+
+    from bench.studies.perf import _profile_call
+    from controllers.smc import PaperSMC
+
+    text = _profile_call(lambda: [PaperSMC().config() for _ in range(20)], n=40)
+    repo = str(Path(__file__).resolve().parents[1])
+    assert "controllers/smc.py" in text
+    for folder in (repo, sys.prefix, sys.base_prefix):
+        assert folder not in text, f"{folder} in the profile"
+    assert not re.search(r"(^|\s)/[A-Za-z]", text), text

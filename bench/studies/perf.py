@@ -206,8 +206,16 @@ def _trim_profile(text: str) -> str:
     lines = [ln.rstrip() for ln in text.splitlines() if ln.strip()]
     head = [ln for ln in lines if "function calls" in ln][:1]
     start = next((i for i, ln in enumerate(lines) if ln.lstrip().startswith("ncalls")), len(lines))
-    root = str(Path(__file__).resolve().parents[1]) + "/"
-    return "\n".join(ln.replace(root, "").replace(sys.prefix + "/", "") for ln in head + lines[start:])
+    return "\n".join(_relative_paths(ln) for ln in head + lines[start:])
+
+
+def _relative_paths(line: str) -> str:
+    """``line`` with the repository's, the environment's and Python's own folders taken out (no absolute path
+    goes into a committed report)."""
+    root = str(Path(__file__).resolve().parents[2]) + "/"
+    for prefix in (root, sys.prefix + "/", sys.base_prefix + "/"):
+        line = line.replace(prefix, "")
+    return line
 
 
 def _profile_subprocess(cmd_args: list[str], n: int = 18) -> str:
