@@ -206,8 +206,16 @@ def _trim_profile(text: str) -> str:
     lines = [ln.rstrip() for ln in text.splitlines() if ln.strip()]
     head = [ln for ln in lines if "function calls" in ln][:1]
     start = next((i for i, ln in enumerate(lines) if ln.lstrip().startswith("ncalls")), len(lines))
-    root = str(Path(__file__).resolve().parents[1]) + "/"
-    return "\n".join(ln.replace(root, "").replace(sys.prefix + "/", "") for ln in head + lines[start:])
+    return "\n".join(_relative_paths(ln) for ln in head + lines[start:])
+
+
+def _relative_paths(line: str) -> str:
+    """``line`` with the repository's, the environment's and Python's own folders taken out (no absolute path
+    goes into a committed report)."""
+    root = str(Path(__file__).resolve().parents[2]) + "/"
+    for prefix in (root, sys.prefix + "/", sys.base_prefix + "/"):
+        line = line.replace(prefix, "")
+    return line
 
 
 def _profile_subprocess(cmd_args: list[str], n: int = 18) -> str:
@@ -845,7 +853,12 @@ def run_perf(args: argparse.Namespace) -> int:
     import numba
 
     cores = os.cpu_count() or 1
-    info = {"date": time.strftime("%Y-%m-%d %H:%M %Z"), "cpu": _cpu_name(), "cores": cores,
+    from bench.logs.manifest import git_state
+
+    git = git_state()
+    source = (git.get("source_commit") or "")[:12]
+    info = {"source": (f"the source of commit {source}" + (" with uncommitted changes" if git.get("source_dirty") else ""))
+            if source else "a source tree outside git", "cpu": _cpu_name(), "cores": cores,
             "python": platform.python_version(), "numpy": np.__version__, "numba": numba.__version__,
             "layer": "?", "load_start": _load(), "quick": args.quick, "repeat": args.repeat}
     log(f"bench perf on {info['cpu']}, {cores} cores, load {info['load_start']}")
@@ -966,7 +979,7 @@ def render(info: dict[str, Any], rows: list[Row], res: dict[Any, Any], profiles:
          "(30,000 per run).", "",
          f"- machine: {info['cpu']}, {info['cores']} cores; Python {info['python']}, numpy {info['numpy']}, "
          f"numba {info['numba']} (threading layer {info['layer']})",
-         f"- {info['date']}; load average (1/5/15 min) {info['load_start']} at the start, {info['load_end']} at "
+         f"- measured on {info['source']}; load average (1/5/15 min) {info['load_start']} at the start, {info['load_end']} at "
          "the end. The machine is shared: *other load* is the number of cores other processes kept busy "
          "during the measurement; *CPU* the CPU time the measured code used (all its threads and processes).",
          "", "## Figures", "",
