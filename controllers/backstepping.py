@@ -35,8 +35,11 @@ ball (on the paper's cases it settles at about ``0.6-0.7 |delta|``).
 ``alpha_r'`` is computed in closed form from the nominal ``u'`` (with this
 ``tau_u``), ``v'`` and ``p_d'''``, never from ``r'``: no algebraic loop. The law
 is singular where ``g_2 = M_2 a_13 u + w_1 - k_e e_1`` vanishes (``|g_2| <
-g_min``): on this plant (``M_2 a_13 = -0.476``) only when the vehicle reverses
-relative to the reference.
+g_min``). Tracking, ``w_1`` is close to ``u``, so ``g_2`` is close to ``0.524 u -
+k_e e_1`` on this plant (``M_2 a_13 = -0.476``): zero when the vehicle reverses,
+and when it runs ahead of the reference point along its own axis by ``e_1 =
+0.524 u / k_e`` (0.79 m at 1.5 m/s; reached on the suite ``remus``, see
+docs/remus.md).
 """
 
 from __future__ import annotations
