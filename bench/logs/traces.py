@@ -76,8 +76,8 @@ def trace_frame(result: RunResult) -> pd.DataFrame:
 def write_trace(result: RunResult, out: str | Path, controller_units: dict[str, str] | None = None) -> Path:
     """Write the run's trace atomically; returns the final path."""
     path = run_dir(out, result.controller, result.case, result.disturbance) / TRACE_NAME
-    table = pa.Table.from_pandas(trace_frame(result), preserve_index=False)
-    table = table.replace_schema_metadata({META_KEY: _metadata(result, controller_units)})
+    columns = {k: np.asarray(v, dtype=float) for k, v in result.trace.items()}  # the columns of trace_frame
+    table = pa.table(columns, metadata={META_KEY: _metadata(result, controller_units)})
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp, compression="zstd")
     return path
