@@ -51,10 +51,23 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-__all__ = ["STATE_NAMES", "STATE_UNITS", "Plant", "batched_rhs"]
+__all__ = ["STATE_NAMES", "STATE_UNITS", "Plant", "batched_rhs", "current_in_body"]
 
 STATE_NAMES = ("x", "y", "psi", "u", "v", "r")
 STATE_UNITS = ("m", "m", "rad", "m/s", "m/s", "rad/s")
+
+
+def current_in_body(c, s, r, c_x, c_y, cd_x, cd_y):
+    """An earth-frame current seen from the body: ``(u_c, v_c, u_c_dot, v_c_dot)``.
+
+    ``(u_c, v_c) = R(psi)^T (c_x, c_y)`` (m/s) and its time derivative ``(r v_c + (R^T cd)_x,
+    -r u_c + (R^T cd)_y)`` (m/s^2), with ``c = cos psi``, ``s = sin psi``, ``r`` the yaw rate (rad/s) and
+    ``(cd_x, cd_y)`` the current's earth-frame acceleration (m/s^2). Elementwise, arithmetic only: the
+    plants' kernels call it (compiled with them by the engine).
+    """
+    u_c = c * c_x + s * c_y
+    v_c = -s * c_x + c * c_y
+    return u_c, v_c, r * v_c + (c * cd_x + s * cd_y), -r * u_c + (-s * cd_x + c * cd_y)
 
 
 def batched_rhs(still_water: Callable[..., Any], params_type: type, x, u, params, d=None):

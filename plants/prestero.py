@@ -59,7 +59,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from plants.base import Plant, batched_rhs
+from plants.base import Plant, batched_rhs, current_in_body
 
 __all__ = ["COEFFICIENT_NAMES", "DEFAULT_SET", "INPUT_NAMES", "INPUT_UNITS", "PARAMETER_SETS", "PRESTERO",
            "PRESTERO_PLANT", "PresteroParams", "TOML_PATH", "with_coefficients", "load_parameter_sets", "prestero_allocate", "prestero_forces", "prestero_hydro", "prestero_kernel",
@@ -277,10 +277,7 @@ def prestero_kernel(psi, u, v, r, thrust, delta_r, d_1, d_2, c_x, c_y, cd_x, cd_
     """
     c = np.cos(psi)
     s = np.sin(psi)
-    u_c = c * c_x + s * c_y  # the current in the body frame (m/s)
-    v_c = -s * c_x + c * c_y
-    ud_c = r * v_c + (c * cd_x + s * cd_y)  # d/dt of R(psi)^T (c_x, c_y) (m/s^2)
-    vd_c = -r * u_c + (-s * cd_x + c * cd_y)
+    u_c, v_c, ud_c, vd_c = current_in_body(c, s, r, c_x, c_y, cd_x, cd_y)
     ur_dot, vr_dot, r_dot = prestero_hydro(u - u_c, v - v_c, r, thrust, delta_r, d_1, d_2, M_u, X_uu, X_vr_m,
                                            X_rr, Y_vv, Y_rr, Y_uv, Y_ur_m, Y_uudr, N_vv, N_rr, N_uv, N_ur, N_uudr,
                                            Mi_vv, Mi_vr, Mi_rv, Mi_rr, u_alloc)

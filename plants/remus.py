@@ -25,7 +25,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from plants.base import STATE_NAMES, Plant, batched_rhs
+from plants.base import STATE_NAMES, Plant, batched_rhs, current_in_body
 
 __all__ = [
     "PAPER",
@@ -224,10 +224,7 @@ def remus_kernel(psi, u, v, r, tau_u, tau_r, d_1, d_2, c_x, c_y, cd_x, cd_y,
     """
     c = np.cos(psi)
     s = np.sin(psi)
-    u_c = c * c_x + s * c_y  # the current in the body frame (m/s)
-    v_c = -s * c_x + c * c_y
-    ud_c = r * v_c + (c * cd_x + s * cd_y)  # d/dt of R(psi)^T (c_x, c_y) (m/s^2)
-    vd_c = -r * u_c + (-s * cd_x + c * cd_y)
+    u_c, v_c, ud_c, vd_c = current_in_body(c, s, r, c_x, c_y, cd_x, cd_y)
     _, _, _, ur_dot, vr_dot, r_dot = remus_rhs(psi, u - u_c, v - v_c, r, tau_u, tau_r, d_1, d_2,
                                                M_1, M_2, M_3, X_u, Y_v, N_r, a_12, a_13, a_23)
     return u * c - v * s, u * s + v * c, r, ur_dot + ud_c, vr_dot + vd_c, r_dot  # eq (1) over ground

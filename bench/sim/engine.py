@@ -374,6 +374,36 @@ def _applied_forces(plant: Plant, x: np.ndarray, a: np.ndarray, P: np.ndarray) -
         return np.array(np.broadcast_arrays(*plant.forces(x[3], x[4], x[5], a[0], a[1], *P)))
 
 
+def _call_law(controller, t: float, seen, ref, z, active, out, messages: list[str], call_times: list[float],
+              samples_seen) -> Any:
+    """``controller.compute`` on the batch at a sample, timed (per running element, into ``call_times``).
+
+    ``None`` when the law raised: a law that raises is a result, not a crash;
+    every running element then ends ``error`` at ``t`` with the exception as
+    its message (the numpy and hybrid loops alike).
+    """
+    try:
+        c0 = time.perf_counter()
+        co = controller.compute(t, seen, ref, z)
+        call_times.append((time.perf_counter() - c0) / max(1, int(np.count_nonzero(active))))
+        samples_seen += active
+        return co
+    except Exception as exc:  # noqa: BLE001
+        for i in np.flatnonzero(active):
+            out.code[i], out.t_end[i] = CODE_ERROR, t
+            messages[i] = f"{type(exc).__name__}: {exc} at t = {t:.3f} s"
+        return None
+
+
+def _compute_times(out, call_times: list[float], samples_seen) -> None:
+    """Each run's ``(median, max)`` law time per sample (s) over the samples it took part in."""
+    times = np.asarray(call_times)
+    for i in range(len(samples_seen)):
+        mine = times[:samples_seen[i]]
+        if len(mine):
+            out.compute_time[i] = (float(np.median(mine)), float(mine.max()))
+
+
 def run_numpy(controller, inp: BatchInput) -> BatchOutput:
     """The lockstep numpy loop; calls ``controller.compute(t, x_measured, ref, z)`` at each sample of the law."""
     out = _allocate(inp)
@@ -406,15 +436,8 @@ def run_numpy(controller, inp: BatchInput) -> BatchOutput:
         sample = k % hold == 0
         if sample:  # the law is sampled; between samples its output is held
             seen = x if N is None else np.array(measure(*x, *N[:, k, :].T))  # what the controller sees
-            try:
-                c0 = time.perf_counter()
-                co = controller.compute(t, seen, ref, z)
-                call_times.append((time.perf_counter() - c0) / max(1, int(np.count_nonzero(active))))
-                samples_seen += active
-            except Exception as exc:  # a law that raises is a result, not a crash
-                for i in np.flatnonzero(active):
-                    out.code[i], out.t_end[i] = CODE_ERROR, t
-                    messages[i] = f"{type(exc).__name__}: {exc} at t = {t:.3f} s"
+            co = _call_law(controller, t, seen, ref, z, active, out, messages, call_times, samples_seen)
+            if co is None:
                 active[:] = False
                 break
             alloc = _allocated(plant, co.tau, seen[3], P)  # the plant's inputs for this command
@@ -496,11 +519,7 @@ def run_numpy(controller, inp: BatchInput) -> BatchOutput:
     out.stats[:] = np.concatenate([tv, peak, sq, absint, sat_n, steps[None, :]]).T  # STATS_FIELDS order
     out.error_message = messages
     out.engine = "numpy"
-    times = np.asarray(call_times)
-    for i in range(B):
-        mine = times[:samples_seen[i]]
-        if len(mine):
-            out.compute_time[i] = (float(np.median(mine)), float(mine.max()))
+    _compute_times(out, call_times, samples_seen)
     return out
 
 
@@ -942,15 +961,8 @@ def run_hybrid(controller, inp: BatchInput, threads: int | None = None) -> Batch
         x = S[:, :6].T
         seen = x if inp.N is None else np.array(measure(*x, *inp.N[:, k0, :].T))
         ref = np.array(reference_kernel(t, *inp.R))
-        try:
-            c0 = time.perf_counter()
-            co = controller.compute(t, seen, ref, z)
-            call_times.append((time.perf_counter() - c0) / max(1, int(np.count_nonzero(active))))
-            samples_seen += active
-        except Exception as exc:  # a law that raises is a result, not a crash
-            for i in np.flatnonzero(active):
-                out.code[i], out.t_end[i] = CODE_ERROR, t
-                messages[i] = f"{type(exc).__name__}: {exc} at t = {t:.3f} s"
+        co = _call_law(controller, t, seen, ref, z, active, out, messages, call_times, samples_seen)
+        if co is None:
             break
         O[:, 0:2] = np.asarray(co.tau, dtype=float).T
         for j, name in enumerate(sig_names):
@@ -962,9 +974,5 @@ def run_hybrid(controller, inp: BatchInput, threads: int | None = None) -> Batch
         z = np.where(out.code == 0, z + Ts * co.z_dot, z)  # forward Euler over the law's period
     out.error_message = messages
     out.engine = "hybrid"
-    times = np.asarray(call_times)
-    for i in range(B):
-        mine = times[:samples_seen[i]]
-        if len(mine):
-            out.compute_time[i] = (float(np.median(mine)), float(mine.max()))
+    _compute_times(out, call_times, samples_seen)
     return out
