@@ -415,7 +415,8 @@ def run_plan(controllers, cases, disturbances, params, settings, progress: bool 
 
     plant_name = getattr(plant, "name", None)
     offload = (os.cpu_count() or 1) > 1 and os.environ.get("AUV_BENCH_WORKERS", "") != "0" \
-        and (plant is None or (plant_name is not None and registry.plants.get(plant_name) is plant))
+        and (plant is None or (plant_name is not None and registry.plants.get(plant_name) is plant)) \
+        and main_is_spawn_safe()
     remote: dict[int, tuple[int, Any]] = {}  # job index -> (elements run here, future of the rest)
     pool = None
     if offload and any(getattr(cls, "kernel", None) is None and len(g) > 1 for cls, g in jobs):
@@ -465,6 +466,31 @@ def run_plan(controllers, cases, disturbances, params, settings, progress: bool 
                 r.config["warnings"] = list(warnings.get(r.case, []))
         results.extend(batch)
     return results
+
+
+def main_is_spawn_safe() -> bool:
+    """Whether a spawned worker may start from this process: its main module is not run again there.
+
+    A spawned process imports the parent's main script (not a package's
+    ``__main__``, not a notebook or ``python -c``) and so runs its top-level
+    code, unless that code sits under ``if __name__ == "__main__":``. The
+    ``bench`` console script and pytest guard theirs; a user's script that
+    calls :func:`bench.run_matrix` at its top level may not, and then every
+    batch runs in this process (the same runs, one core).
+    """
+    import ast
+
+    main = sys.modules.get("__main__")
+    name = getattr(getattr(main, "__spec__", None), "name", None) or ""
+    path = getattr(main, "__file__", None)
+    if name.endswith("__main__") or not path:
+        return True
+    try:
+        tree = ast.parse(Path(path).read_text())
+    except (OSError, SyntaxError, UnicodeDecodeError, ValueError):
+        return False
+    return any(isinstance(node, ast.If) and "__name__" in ast.unparse(node.test) and "__main__" in ast.unparse(node.test)
+               for node in tree.body)
 
 
 class _StoredRun:
