@@ -489,8 +489,8 @@ def main_is_spawn_safe() -> bool:
         tree = ast.parse(Path(path).read_text())
     except (OSError, SyntaxError, UnicodeDecodeError, ValueError):
         return False
-    return any(isinstance(node, ast.If) and "__name__" in ast.unparse(node.test) and "__main__" in ast.unparse(node.test)
-               for node in tree.body)
+    tests = (ast.unparse(node.test) for node in tree.body if isinstance(node, ast.If))
+    return any("__name__" in test and "__main__" in test for test in tests)
 
 
 class _StoredRun:

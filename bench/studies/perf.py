@@ -857,8 +857,9 @@ def run_perf(args: argparse.Namespace) -> int:
 
     git = git_state()
     source = (git.get("source_commit") or "")[:12]
-    info = {"source": (f"the source of commit {source}" + (" with uncommitted changes" if git.get("source_dirty") else ""))
-            if source else "a source tree outside git", "cpu": _cpu_name(), "cores": cores,
+    dirty = " with uncommitted changes" if git.get("source_dirty") else ""
+    info = {"source": f"the source of commit {source}{dirty}" if source else "a source tree outside git",
+            "cpu": _cpu_name(), "cores": cores,
             "python": platform.python_version(), "numpy": np.__version__, "numba": numba.__version__,
             "layer": "?", "load_start": _load(), "quick": args.quick, "repeat": args.repeat}
     log(f"bench perf on {info['cpu']}, {cores} cores, load {info['load_start']}")
@@ -979,7 +980,8 @@ def render(info: dict[str, Any], rows: list[Row], res: dict[Any, Any], profiles:
          "(30,000 per run).", "",
          f"- machine: {info['cpu']}, {info['cores']} cores; Python {info['python']}, numpy {info['numpy']}, "
          f"numba {info['numba']} (threading layer {info['layer']})",
-         f"- measured on {info['source']}; load average (1/5/15 min) {info['load_start']} at the start, {info['load_end']} at "
+         f"- measured on {info['source']}; load average (1/5/15 min) {info['load_start']} at the start, "
+         f"{info['load_end']} at "
          "the end. The machine is shared: *other load* is the number of cores other processes kept busy "
          "during the measurement; *CPU* the CPU time the measured code used (all its threads and processes).",
          "", "## Figures", "",
