@@ -366,32 +366,17 @@ def test_run_plan_runs_a_law_the_worker_cannot_take_here(monkeypatch):
 
 
 _SCRIPT = '''
-import numpy as np
 from bench import registry
-from bench.control import ControlOutput
 from bench.scenarios import SimSettings
 from bench.studies.matrix import run_plan
-from controllers.smc import PaperSMC, smc_law
+from test_engine_plants import ComputeOnlySMC  # the tests' folder is on PYTHONPATH
 
 print("top-level code ran", flush=True)
 
 
-class Law(PaperSMC):
-    name = "smc-script-compute-only"
-    kernel = None
-
-    def compute(self, t, x, ref, z):
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out = smc_law(*x, *z, *ref, *self.kernel_args())
-        b = lambda v: np.broadcast_to(np.asarray(v, dtype=float), (x.shape[1],))
-        return ControlOutput(tau=np.stack([b(out[0]), b(out[1])]), z_dot=np.stack([b(out[2]), b(out[3])]),
-                             signals=dict(zip(self.signal_names, (b(v) for v in out[4:11]))),
-                             singular=np.broadcast_to(np.asarray(out[11], dtype=bool), (x.shape[1],)))
-
-
 def go():
     cases = [registry.cases.get(c) for c in ("line", "circle")]
-    runs = run_plan([Law], cases, [registry.disturbances.get("none")], None, SimSettings(duration=0.2),
+    runs = run_plan([ComputeOnlySMC], cases, [registry.disturbances.get("none")], None, SimSettings(duration=0.2),
                     progress=False)
     print("statuses", [r.status for r in runs], flush=True)
 '''
@@ -407,7 +392,8 @@ def test_a_script_without_a_main_guard_is_not_run_again_by_the_worker(tmp_path, 
 
     script = tmp_path / "user_script.py"
     script.write_text(_SCRIPT + ('\nif __name__ == "__main__":\n    go()\n' if guarded else "\ngo()\n"))
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    here = Path(__file__).resolve()
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(here.parents[1]), str(here.parent)]))
     env.pop("AUV_BENCH_WORKERS", None)
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env, timeout=300,
                          cwd=tmp_path)

@@ -37,7 +37,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from bench.scenarios.disturbances import Current, Disturbance
-from bench.sim.noise import stable_key
+from bench.sim.noise import run_seed_sequence
 
 __all__ = ["CURRENT_DOMAIN", "current_batch", "current_samples", "current_seed_sequence"]
 
@@ -46,13 +46,8 @@ CURRENT_DOMAIN = "ocean-current"
 
 
 def current_seed_sequence(seed: int, case: str, disturbance: str, replicate: int | None = None):
-    """The seed sequence of one run's current: keyed by seed, case, disturbance (and replicate), never the law."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed: found {seed!r}, expected a non-negative integer")
-    key = (stable_key(CURRENT_DOMAIN), stable_key(case), stable_key(disturbance))
-    if replicate is not None:
-        key = key + (int(replicate),)
-    return np.random.SeedSequence(int(seed), spawn_key=key)
+    """The seed sequence of one run's current (:func:`bench.sim.noise.run_seed_sequence` of :data:`CURRENT_DOMAIN`)."""
+    return run_seed_sequence(CURRENT_DOMAIN, seed, case, disturbance, replicate)
 
 
 def current_samples(current: Current, n_samples: int, control_period: float, seed: int = 0, case: str = "",

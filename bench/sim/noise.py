@@ -61,6 +61,7 @@ __all__ = [
     "draw_noise_batch",
     "measure",
     "noise_seed_sequence",
+    "run_seed_sequence",
     "stable_key",
     "standard_draws",
 ]
@@ -74,14 +75,21 @@ def stable_key(name: str) -> int:
     return int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "little") >> 1
 
 
-def noise_seed_sequence(seed: int, case: str, disturbance: str, replicate: int | None = None) -> np.random.SeedSequence:
-    """The seed sequence of one run's noise: keyed by seed, case, disturbance (and replicate), never the controller."""
+def run_seed_sequence(domain: str, seed: int, case: str, disturbance: str,
+                      replicate: int | None = None) -> np.random.SeedSequence:
+    """The seed sequence of one run's draws of one kind (``domain``): keyed by seed, case, disturbance (and
+    replicate), never the controller, so every law meets the same draws (common random numbers)."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed: found {seed!r}, expected a non-negative integer")
-    key = (stable_key(NOISE_DOMAIN), stable_key(case), stable_key(disturbance))
+    key = (stable_key(domain), stable_key(case), stable_key(disturbance))
     if replicate is not None:
         key = key + (int(replicate),)
     return np.random.SeedSequence(int(seed), spawn_key=key)
+
+
+def noise_seed_sequence(seed: int, case: str, disturbance: str, replicate: int | None = None) -> np.random.SeedSequence:
+    """The seed sequence of one run's noise (:func:`run_seed_sequence` of :data:`NOISE_DOMAIN`)."""
+    return run_seed_sequence(NOISE_DOMAIN, seed, case, disturbance, replicate)
 
 
 def standard_draws(n_samples: int, seed: int, case: str, disturbance: str, replicate: int | None = None) -> np.ndarray:
