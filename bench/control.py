@@ -26,8 +26,8 @@ import numpy as np
 
 from plants.remus import PAPER, RemusParams
 
-__all__ = ["ControlOutput", "Controller", "RunContext", "cache_dir", "check_controller", "kernel_arity",
-           "validate_gains"]
+__all__ = ["ControlOutput", "Controller", "INFORMATION_FIELDS", "Information", "KnownCurrent", "RunContext",
+           "cache_dir", "check_controller", "kernel_arity", "validate_gains"]
 
 
 def cache_dir() -> Path:
@@ -60,17 +60,112 @@ def validate_gains(gains: Any, positive: bool = False) -> None:
             raise ValueError(f"gain '{f.name}': found {value!r}, expected {expected}")
 
 
+#: The values each field of :class:`Information` accepts (``preview``: a finite number of seconds, >= 0).
+INFORMATION_FIELDS: dict[str, tuple[str, ...]] = {
+    "model": ("nominal", "plant", "none"),
+    "velocity": ("ground", "water"),
+    "current": ("unknown", "estimated", "known"),
+}
+
+
+@dataclass(frozen=True)
+class Information:
+    """What a law knows: its *information contract*, declared on its class (:attr:`Controller.information`).
+
+    ``model``: what it designs on: ``"nominal"`` (the suite's design model,
+    the ``model`` it is built with), ``"plant"`` (the true plant's structure
+    and coefficients, read from :attr:`RunContext.plant`: allowed, but
+    labelled) or ``"none"`` (no model). ``velocity``: the velocity it
+    measures in the slots of ``u, v``: ``"ground"`` (over ground, the DVL's
+    bottom track) or ``"water"`` (through the water, the DVL's water track:
+    the harness gives the law ``(u, v) - R(psi)^T (c_x, c_y)`` with the
+    suite's ``std_u_water``, ``std_v_water`` noise). ``current``:
+    ``"unknown"``, ``"estimated"`` (by the law itself, from its measurements)
+    or ``"known"`` (the harness gives it, :attr:`RunContext.current`).
+    ``preview``: how far ahead along the reference the law reads (s, >= 0; 0:
+    only the present sample and its derivatives).
+
+    What the harness enforces (:mod:`bench.sim.harness`): the water velocity
+    only to a law that declares ``"water"``, the current only to a law that
+    declares ``"known"``. ``model`` and ``preview`` are declared, not
+    enforced: the tables print them beside the law's results.
+    """
+
+    model: str = "nominal"
+    velocity: str = "ground"
+    current: str = "unknown"
+    preview: float = 0.0  #: s
+
+    def __post_init__(self) -> None:
+        for name, allowed in INFORMATION_FIELDS.items():
+            value = getattr(self, name)
+            if not isinstance(value, str) or value not in allowed:
+                raise ValueError(f"information '{name}': found {value!r}, expected one of: {', '.join(allowed)}")
+        p = self.preview
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not math.isfinite(p) or p < 0:
+            raise ValueError(f"information 'preview': found {p!r}, expected a finite non-negative number (s)")
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-able (logged in every run's controller configuration)."""
+        return {"model": self.model, "velocity": self.velocity, "current": self.current,
+                "preview": float(self.preview)}
+
+    def compact(self) -> str:
+        """One line, the form of ``bench list controllers`` and the tables' ``information`` column:
+        ``model=nominal velocity=ground current=unknown preview=0 s``."""
+        return (f"model={self.model} velocity={self.velocity} current={self.current} "
+                f"preview={float(self.preview):g} s")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "Information":
+        """Inverse of :meth:`as_dict` (a logged configuration's ``information``)."""
+        return cls(**{k: d[k] for k in ("model", "velocity", "current", "preview") if k in d})
+
+
+@dataclass(frozen=True)
+class KnownCurrent:
+    """The run's earth-frame current as the harness knows it: given to a law that declares ``current = "known"``.
+
+    ``samples`` (B, K, 2): ``(c_x, c_y)`` (m/s, earth frame) of each batch
+    element at ``t_k = k period`` (s), ``k = 0 .. K - 1``, linear in between:
+    exactly the current the plant is integrated in (the array of
+    :attr:`bench.sim.engine.BatchInput.C`; zeros in still water). Calling it
+    gives the current at ``t`` (s), shape ``(2, B)``, held at the last sample
+    past the end.
+    """
+
+    samples: np.ndarray
+    period: float
+
+    def __call__(self, t: float) -> np.ndarray:
+        K = self.samples.shape[1]
+        s = min(max(float(t) / self.period, 0.0), K - 1.0)
+        k = min(int(math.floor(s)), K - 2) if K > 1 else 0
+        if K == 1:
+            return self.samples[:, 0, :].T.copy()
+        w = s - k
+        return ((1.0 - w) * self.samples[:, k, :] + w * self.samples[:, k + 1, :]).T
+
+    def take(self, index) -> "KnownCurrent":
+        """The current of the batch elements ``index`` (a sequence of element indices)."""
+        return KnownCurrent(np.ascontiguousarray(self.samples[list(index)]), self.period)
+
+
 @dataclass(frozen=True)
 class RunContext:
     """What the harness tells a law about the batch it is about to run (:meth:`Controller.prepare`).
 
     ``plant`` is the :class:`plants.base.Plant` the batch runs on and
     ``params`` its parameter set of each element (the *true* plant: a law that
-    designs on its nominal ``model`` must not read it, but a law may declare
-    that it designs on the plant it is given); ``settings`` the
-    :class:`bench.scenarios.settings.SimSettings` (control period, actuator
-    set, noise); ``control_period`` and ``sample_period`` (s) the harness's
-    control period and the period at which the law is actually sampled.
+    designs on its nominal ``model`` must not read it; a law that declares
+    ``information.model == "plant"`` designs on the plant it is given);
+    ``settings`` the :class:`bench.scenarios.settings.SimSettings` (control
+    period, actuator set, noise); ``control_period`` and ``sample_period``
+    (s) the harness's control period and the period at which the law is
+    actually sampled. ``current``: the run's earth-frame current, a
+    :class:`KnownCurrent`, only for a law that declares ``information.current
+    == "known"``; ``None`` for every other law (the harness never gives it to
+    a law that declares ``"unknown"`` or ``"estimated"``).
     """
 
     plant: Any
@@ -78,6 +173,7 @@ class RunContext:
     settings: Any
     control_period: float
     sample_period: float
+    current: KnownCurrent | None = None
 
 
 @dataclass
@@ -104,12 +200,14 @@ class Controller:
     #: ``sample_period / control_period`` control periods (a whole number), holds its output in between and
     #: advances its integrators by forward Euler over ``sample_period``.
     sample_period: float | None = None
-    #: False (the default): the law designs on its nominal ``model`` (a parameter set of the paper's 3-DOF form),
-    #: whatever plant it runs on. True: the law declares that it designs on the plant it is given: in
-    #: :meth:`prepare` it reads ``RunContext.plant`` and, on a plant of another form, designs on that plant (its
-    #: default parameter set, the published model; never the run's possibly perturbed ``params``). The suite
-    #: ``remus`` gives every law the paper's model as nominal model except those that declare this (the LQR).
-    designs_on_plant: ClassVar[bool] = False
+    #: What the law knows (:class:`Information`). The default claims least: it designs on its nominal ``model``
+    #: (a parameter set of the paper's 3-DOF form, whatever plant it runs on), measures the velocity over ground,
+    #: does not know the current and reads no preview of the reference. A law that designs on the plant it is
+    #: given declares ``model="plant"``: in :meth:`prepare` it reads ``RunContext.plant`` and, on a plant of another
+    #: form, designs on that plant (its default parameter set, the published model; never the run's possibly
+    #: perturbed ``params``). Every run's logged configuration stores it (:meth:`config`).
+    information: ClassVar[Information] = Information(model="nominal", velocity="ground", current="unknown",
+                                                     preview=0.0)
 
     def __init__(self, model: RemusParams = PAPER, gains: Any = None, **overrides: float):
         self.model = model
@@ -124,7 +222,9 @@ class Controller:
         """Called once before a batch runs, before :meth:`design`, with what the batch runs on.
 
         The default does nothing. A law with input bounds (an MPC) reads the
-        actuator set here (``context.settings.actuators``).
+        actuator set here (``context.settings.actuators``); a law that declares
+        ``information.current == "known"`` finds the run's current in
+        ``context.current`` (None for every other law).
         """
 
     def design(self, references: np.ndarray) -> None:
@@ -190,6 +290,7 @@ class Controller:
             "equations": self.equations,
             "gains": gains,
             "model": self.model.as_dict(),
+            "information": self.information.as_dict(),
         }
 
 
@@ -201,6 +302,7 @@ def kernel_arity(controller: Controller) -> int:
 def check_controller(controller: Controller, batch: int = 3, context: RunContext | None = None) -> None:
     """Conformance check for plugin authors: raises ``AssertionError`` on a defect.
 
+    The law declares its :attr:`~Controller.information` (an :class:`Information`);
     reset is idempotent; a kernel returns ``(tau_u, tau_r, *z_dot, *signals,
     singular)``, ``2 + n_states + n_signals + 1`` values (a wrong count is one
     line naming both counts); outputs are finite and of the right shapes, and
@@ -208,6 +310,10 @@ def check_controller(controller: Controller, batch: int = 3, context: RunContext
     ``bench run`` runs it on every law before simulating, with the run's
     ``context`` (:meth:`Controller.prepare` is called with it first).
     """
+    info = getattr(controller, "information", None)
+    if not isinstance(info, Information):
+        raise AssertionError(f"information: found {info!r}, expected a bench.control.Information (model, velocity, "
+                             "current, preview)")
     rng = np.random.default_rng(0)
     z0, z1 = controller.reset(batch), controller.reset(batch)
     if z0.shape != (len(controller.state_names), batch) or not np.array_equal(z0, z1):
@@ -218,7 +324,11 @@ def check_controller(controller: Controller, batch: int = 3, context: RunContext
     ref[2] = 1.0
     ref[0] = rng.random(batch)
     if context is not None:
-        controller.prepare(replace(context, params=tuple(context.params[:1]) * batch))
+        current = None
+        if info.current == "known":  # the context's current (its first element), else still water
+            current = context.current.take([0] * batch) if context.current is not None else \
+                KnownCurrent(np.zeros((batch, 2, 2)), context.control_period)
+        controller.prepare(replace(context, params=tuple(context.params[:1]) * batch, current=current))
     controller.design(np.tile(np.array([[0.0, 1.0, 0, 0, 0, 0, 0, 0, 0, 0]]).T, (1, batch)))
     kernel = getattr(type(controller), "kernel", None)
     if kernel is not None:

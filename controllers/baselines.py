@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from bench.control import validate_gains
+from bench.control import Information, validate_gains
 from bench.registry import controllers
 from controllers.smc import SlidingModeController, SMCGains
 
@@ -105,6 +105,7 @@ class AshrafiuonSMC(_LinearLayerSMC):
     name = "smc-ashrafiuon"
     description = "Ashrafiuon et al.'s SMC: desired velocities eq (7) (no position feedback), control (16)-(24)"
     equations = "eqs (7), (16)-(24)"
+    information = Information(model="nominal", velocity="ground", current="unknown", preview=0.0)
     Gains = AshrafiuonGains
 
     def position_gain(self) -> float:
@@ -123,6 +124,7 @@ class CorrectedSMC(_LinearLayerSMC):
     name = "smc-corrected"
     description = "Corrected SMC of [26]: desired velocities eq (9) (k = 0.5 unless set), control (16)-(24)"
     equations = "eqs (9), (16)-(24)"
+    information = Information(model="nominal", velocity="ground", current="unknown", preview=0.0)
     Gains = CorrectedGains
 
     def position_gain(self) -> float:

@@ -89,35 +89,42 @@ initial errors are far beyond these maxima (the circle starts 115 deg off the
 desired heading, the offset line 5 m behind), so the peak inputs exceed
 ``tau_max`` (~300 N, ~210 N m); the plant has no actuator limits.
 
-No integral action. It was tried (integrators of ``e_s``, ``e_n`` through
+No integral action. It was tried here (integrators of ``e_s``, ``e_n`` through
 ``control.lqr(..., integral_action=...)``, also with tanh-limited integration
 against windup). Integral weights strong enough to remove a constant
 disturbance's offset (eq 37) within a 30 s run (maxima of 2 m s) wind up on
 the offset line's 5 m initial lag, push the surge to 3-4 m/s, where the
 lateral loop designed at 1 m/s (whose Munk moment ``a_12 u v`` grows with
 ``u``) loses the heading, and the run drifts off by tens of metres; weaker
-ones (3-10 m s) do not converge within 30 s: they left the last-10 s error
-under disturbance about the same (0.11-0.27 m against 0.15-0.22 m) while
-raising the undisturbed one from < 1 mm to 1-18 cm. The LQR is therefore a
-pure state feedback; its bounded steady offset under the constant disturbance
-(~0.2 m) is a documented property of this baseline.
+ones (3-10 m s) do not converge within 30 s. The LQR is therefore a pure
+state feedback; its bounded steady offset under the constant disturbance
+(~0.2 m) is a documented property of this baseline. The law with integral
+action and anti-windup is ``lqi`` (:mod:`controllers.lqi`).
 
-Designing on the plant (``designs_on_plant``)
----------------------------------------------
-On a plant of another form than its model's (``remus-prestero``; told by
-:meth:`LQRController.prepare`), the LQR designs on that plant's default
-parameter set: :func:`plant_error_dynamics` is the same path-frame error
-system built on the plant's own kernel *through its allocation* (the law's
-command ``(tau_u, tau_r)`` -> thrust and rudder angle -> the plant), trimmed and
-linearised with python-control as above (:func:`design_lqr_on_plant`), with
-Bryson's input maxima lowered to what the run's actuators can exert at the
-trim (on remus-prestero 10 N and ``|N_uudr| u_0^2 15 deg`` = 3.6 N m at
-1.5 m/s). These designs are cached on disk as the paper-form ones are
-(:func:`cached_design_on_plant`: keyed by the plant's kernels' source, its
-parameter set, its inputs, the actuator limits, the gains, ``V`` and
-``omega``), so a warm run on the plant imports python-control no more than
-one on the paper's. On the paper's plant nothing changes: the designs are
-those above, bit for bit.
+Information: the design model, or the plant (``lqr-plant``)
+-----------------------------------------------------------
+``lqr`` declares ``information.model = "nominal"``: it designs on the
+suite's design model, the ``model`` it is built with (on the paper suite the
+paper's Table 1, which is also the plant; on the suite ``remus`` the
+identified ``remus-3dof:prestero-identified``), like every model-based law.
+Its earlier design on the true plant stays available only as a declared
+variant, ``lqr-plant`` (:class:`LQRPlantController`, ``model = "plant"``,
+same gains), told the plant by :meth:`LQRController.prepare`. It designs on
+the batch's true parameter set when every element shares one (else the
+plant's default set, the published model; never a sweep's per-element
+draws). On the paper's 3-DOF form that set replaces the model in the design
+above (on the paper suite: the same designs as ``lqr``'s, bit for bit). On a
+plant of another form (``remus-prestero``) :func:`plant_error_dynamics` is
+the same path-frame error system built on the plant's own kernel *through
+its allocation* (the law's command ``(tau_u, tau_r)`` -> thrust and rudder
+angle -> the plant), trimmed and linearised with python-control as above
+(:func:`design_lqr_on_plant`), with Bryson's input maxima lowered to what
+the run's actuators can exert at the trim (on remus-prestero 10 N and
+``|N_uudr| u_0^2 15 deg`` = 3.6 N m at 1.5 m/s). These designs are cached
+on disk as the paper-form ones are (:func:`cached_design_on_plant`: keyed by
+the plant's kernels' source, its parameter set, its inputs, the actuator
+limits, the gains, ``V`` and ``omega``), so a warm run on the plant imports
+python-control no more than one on the paper's.
 
 Gain scheduling
 ---------------
@@ -141,11 +148,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from bench.control import Controller
+from bench.control import Controller, Information
 from bench.registry import controllers
 from bench.scenarios import reference_kernel
 from plants.remus import PAPER, RemusParams, as_iosys, iosys_updfcn
@@ -156,8 +163,10 @@ if TYPE_CHECKING:
 __all__ = [
     "ERROR_NAMES",
     "LQRController",
+    "LQRPlantController",
     "LQRDesign",
     "LQRGains",
+    "cache_design",
     "cached_design",
     "cached_design_on_plant",
     "design_cache_key",
@@ -514,8 +523,12 @@ def _design_from_json(d: dict[str, Any]) -> LQRDesign:
                      np.array(d["R"]), np.array(d["K"]), np.array(d["poles_real"]) + 1j * np.array(d["poles_imag"]))
 
 
-def _cached(key: str, make) -> LQRDesign:
-    """The design stored under ``<cache>/lqr/<key>.json``, else ``make()`` written there atomically."""
+def cache_design(key: str, make) -> LQRDesign:
+    """The design stored under ``<cache>/lqr/<key>.json``, else ``make()`` written there atomically.
+
+    ``key`` names everything the design depends on (:func:`design_cache_key`); any :class:`LQRDesign`
+    round-trips (``lqi``'s augmented ones too: the arrays are stored with their shapes). A damaged file is a miss.
+    """
     import json
     import os
 
@@ -545,16 +558,16 @@ def cached_design(speed: float, turn_rate: float, model: RemusParams = PAPER,
     importing python-control (~1.2 s); a miss designs and writes the file
     atomically. A damaged file is a miss.
     """
-    return _cached(design_cache_key(speed, turn_rate, model, gains),
-                   lambda: design_lqr(speed, turn_rate, model=model, gains=gains))
+    return cache_design(design_cache_key(speed, turn_rate, model, gains),
+                        lambda: design_lqr(speed, turn_rate, model=model, gains=gains))
 
 
 def cached_design_on_plant(plant, params, speed: float, turn_rate: float, gains: LQRGains = LQRGains(),
                            actuators: Any = None) -> LQRDesign:
     """:func:`design_lqr_on_plant`, cached on disk like :func:`cached_design`, keyed by everything it depends on
     (:func:`design_cache_key` with the plant, its parameter set and the actuator limits)."""
-    return _cached(design_cache_key(speed, turn_rate, params, gains, plant, actuators),
-                   lambda: design_lqr_on_plant(plant, params, speed, turn_rate, gains, actuators))
+    return cache_design(design_cache_key(speed, turn_rate, params, gains, plant, actuators),
+                        lambda: design_lqr_on_plant(plant, params, speed, turn_rate, gains, actuators))
 
 
 def design_lqr_on_plant(plant, params, speed: float, turn_rate: float, gains: LQRGains = LQRGains(),
@@ -649,9 +662,13 @@ class LQRController(Controller):
     Gains = LQRGains
 
     kernel = staticmethod(lqr_law)
-    #: The LQR designs on the plant it runs on (``prepare``): on a plant other than its model's (the paper's
-    #: 3-DOF form) it linearises that plant, through its allocation, with the plant's default parameter set.
-    designs_on_plant = True
+    #: Kernel arguments of one design (:meth:`LQRDesign.kernel_args`); the fields behind ``Q_diag``, ``R_diag``.
+    n_kernel_args: ClassVar[int] = N_KERNEL_ARGS
+    q_fields: ClassVar[tuple[str, ...]] = _Q_FIELDS
+    r_fields: ClassVar[tuple[str, ...]] = _R_FIELDS
+    #: The LQR designs on the suite's design model (:attr:`model`), like every model-based law; the variant that
+    #: designs on the true plant is ``lqr-plant`` (:class:`LQRPlantController`).
+    information = Information(model="nominal", velocity="ground", current="unknown", preview=0.0)
 
     def __init__(self, model: RemusParams = PAPER, gains: LQRGains | None = None, **overrides: float):
         super().__init__(model, gains, **overrides)
@@ -659,42 +676,52 @@ class LQRController(Controller):
         self._designs: dict[tuple, Any] = {}  # cache: (V, omega) or a plant/schedule key -> design
         self._element_designs: list[tuple] = []  # per batch element of the last design()
         self._args: np.ndarray | None = None
-        self._plant = None  # (plant, its default parameter set, actuators) when designing on a plant
+        self._plant = None  # (plant, its true parameter set, actuators) when designing on a plant of another form
+        self._design_model = model  # the parameter set designs are made on: the model, or the true 3-DOF plant's
+        self._designed_on: dict[str, str] | None = None  # what a law that designs on the plant designed on
 
     def prepare(self, context) -> None:
-        """Design on the run's plant when it is not the paper's 3-DOF form (the form of :attr:`model`)."""
+        """Where the designs come from: :attr:`model` (``information.model == "nominal"``), or, for a law that
+        declares ``"plant"`` (``lqr-plant``), the run's plant (module docstring, "Information")."""
+        self._plant, self._design_model, self._designed_on = None, self.model, None
         plant = getattr(context, "plant", None)
-        if plant is None or plant.name == "remus-3dof":
-            self._plant = None
+        if self.information.model != "plant" or plant is None:
+            return
+        params = tuple(getattr(context, "params", ()) or ())
+        shared = bool(params) and all(tuple(p.coefficients()) == tuple(params[0].coefficients()) for p in params)
+        true = params[0] if shared else plant.params()  # the batch's one true set, else the published one
+        self._designed_on = {"plant": plant.name, "params": true.name}
+        if plant.name == "remus-3dof":  # the paper's form: designed as on a model, on the true coefficients
+            self._design_model = true
         else:
-            self._plant = (plant, plant.params(), context.settings.actuators)
+            self._plant = (plant, true, context.settings.actuators)
+
+    def _source(self) -> tuple:
+        """What the designs are made on, as a key: the model's coefficients, or the plant, its set, its actuators."""
+        if self._plant is None:
+            return (tuple(self._design_model.coefficients()),)
+        plant, params, act = self._plant
+        return (plant.name, params.name, act)
+
+    def design_at(self, V: float, omega: float):
+        """The design about the trim at speed ``V`` (m/s), turn rate ``omega`` (rad/s), cached on disk
+        (python-control imported only on a miss): on :attr:`model`, or on the plant :meth:`prepare` chose."""
+        if self._plant is None:
+            return cached_design(V, omega, model=self._design_model, gains=self.gains)
+        plant, params, act = self._plant
+        return cached_design_on_plant(plant, params, V, omega, self.gains, act)
 
     def _fixed(self, V: float, omega: float):
-        if self._plant is None:
-            key = (V, omega)
-            if key not in self._designs:  # on disk too: python-control imported only on a miss
-                self._designs[key] = cached_design(V, omega, model=self.model, gains=self.gains)
-        else:
-            plant, params, act = self._plant
-            key = (plant.name, params.name, act, V, omega)
-            if key not in self._designs:
-                self._designs[key] = cached_design_on_plant(plant, params, V, omega, self.gains, act)
+        key = (*self._source(), V, omega)
+        if key not in self._designs:
+            self._designs[key] = self.design_at(V, omega)
         return key
 
     def _scheduled(self, col: np.ndarray):
         V_bar, grid = reference_schedule(col)
-        base = ("schedule",) if self._plant is None else ("schedule", self._plant[0].name, self._plant[1].name,
-                                                          self._plant[2])
-        key = (*base, V_bar, tuple(grid.tolist()))
+        key = ("schedule", *self._source(), V_bar, tuple(grid.tolist()))
         if key not in self._designs:
-            designs = []
-            for kappa in grid:
-                if self._plant is None:
-                    designs.append(cached_design(V_bar, kappa * V_bar, model=self.model, gains=self.gains))
-                else:
-                    plant, params, act = self._plant
-                    designs.append(cached_design_on_plant(plant, params, V_bar, kappa * V_bar, self.gains, act))
-            self._designs[key] = ScheduledDesign(V_bar, grid, designs)
+            self._designs[key] = ScheduledDesign(V_bar, grid, [self.design_at(V_bar, kappa * V_bar) for kappa in grid])
         return key
 
     def design(self, references: np.ndarray) -> None:
@@ -720,7 +747,7 @@ class LQRController(Controller):
             keys.append(memo[ref_key])
         self._element_designs = keys
         if not keys:
-            self._args = np.zeros((N_KERNEL_ARGS, 0))
+            self._args = np.zeros((self.n_kernel_args, 0))
             return
         scheduled = any(isinstance(self._designs[k], ScheduledDesign) for k in keys)
         columns = [self._designs[k].kernel_args() if not scheduled else _as_schedule(self._designs[k]).kernel_args()
@@ -737,7 +764,7 @@ class LQRController(Controller):
         replaces the maxima it derives from, which may then not be given too.
         """
         out = dict(table)
-        for key, names in (("Q_diag", _Q_FIELDS), ("R_diag", _R_FIELDS)):
+        for key, names in (("Q_diag", cls.q_fields), ("R_diag", cls.r_fields)):
             if key not in out:
                 continue
             diag = out.pop(key)
@@ -770,9 +797,18 @@ class LQRController(Controller):
         distinct = list(dict.fromkeys(self._element_designs))
         out["designs"] = [self._designs[k].as_dict() for k in distinct]
         out["design_of_element"] = [distinct.index(k) for k in self._element_designs]
-        if self._plant is not None:
-            out["designed_on"] = {"plant": self._plant[0].name, "params": self._plant[1].name}
+        if self._designed_on is not None:
+            out["designed_on"] = dict(self._designed_on)
         return out
+
+
+@controllers.register("lqr-plant")
+class LQRPlantController(LQRController):
+    """:class:`LQRController` designed on the true plant it runs on: a declared variant (``model = "plant"``)."""
+
+    name = "lqr-plant"
+    description = "LQR designed on the true plant (its structure and coefficients), a declared variant of lqr"
+    information = Information(model="plant", velocity="ground", current="unknown", preview=0.0)
 
 
 @dataclass(frozen=True)

@@ -1,81 +1,73 @@
-"""Nonlinear MPC with hard input and input-rate bounds: multiple shooting, RK4, Gauss-Newton SQP.
+"""Offset-free nonlinear MPC with hard input and input-rate bounds: multiple shooting, RK4, Gauss-Newton SQP.
 
 References
 ----------
 M. Diehl, H. G. Bock, J. P. Schloeder, "A real-time iteration scheme for nonlinear
 optimization in optimal feedback control", SIAM J. Control Optim. 43(5), 2005
 (multiple shooting, Gauss-Newton SQP warm-started from the shifted solution).
-J. A. E. Andersson et al., "CasADi: a software framework for nonlinear optimization
-and optimal control", Math. Prog. Comp. 11, 2019 (the model, its derivatives and
-the generated C code). T. I. Fossen, MSS ``exOptimalTrajectoryCasadi.py`` (direct
-multiple shooting with RK4 on a marine craft). ``../shared/docs/PEERS.md``
-section 3 (what reached 1 cm on the paper's cases; the pitfalls). The equation
-labels (M1)-(M7) are this module's (``docs/peers.md`` writes them out).
+G. Pannocchia, J. B. Rawlings, "Disturbance models for offset-free model-predictive
+control", AIChE J. 49(2), 2003 (the prediction model augmented with estimated
+constant disturbances; the detectability condition). T. I. Fossen, *Handbook of
+Marine Craft Hydrodynamics and Motion Control*, 2nd ed., 2021, section 10.3 (a
+current: hydrodynamics through the water, kinematics over ground).
+J. A. E. Andersson et al., "CasADi", Math. Prog. Comp. 11, 2019 (the model, its
+derivatives, the generated C). T. I. Fossen, MSS ``exOptimalTrajectoryCasadi.py``.
+``../shared/docs/PEERS.md`` section 3. The labels (M1)-(M8) are this module's
+(``docs/peers.md`` writes them out); (E1)-(E4) are :mod:`controllers.nmpc_estimator`'s.
 
-The optimal control problem, solved every ``sample_period`` (default 50 ms) on
-the measured state ``x_0``, with ``N`` shooting intervals of ``T_s`` (default
-20 x 0.3 s = 6 s ahead: intervals longer than the sample period, PEERS.md;
-3 s ahead lost the line under ``remus-limits``, measured)::
+Every ``sample_period`` (default 50 ms) the EKF (E3) updates the estimate
+``(xhat, dhat)`` of the state and of the disturbance ``d = (c_x, c_y, d_u, d_r)``
+(an earth-frame current, m/s, and eq (36)'s surge and yaw input disturbances,
+m/s^2 and rad/s^2; the gains choose a detectable subset, (E2)), then, with ``N``
+shooting intervals of ``T_s`` (default 20 x 0.3 s = 6 s ahead)::
 
-    min  sum_{k=1..N} [ q_p w_k |p_k - p_d(t + k T_s)|^2 + q_psi (1 - cos(psi_k - chi_d,k))     (M1)
-                        + q_u (u_k - V_d,k)^2 + q_r (r_k - omega_d,k)^2
-                        + q_umin min(u_k - u_min, 0)^2 ]
-         + sum_{k=0..N-1} [ r_tau |tau_k|^2 + r_dtau |tau_k - tau_{k-1}|^2 ]                    (M2)
-    s.t. x_{k+1} = RK4(f, x_k, tau_k, T_s)   (eqs 1, 2 on the nominal model; multiple shooting) (M3)
+    min  sum_{k=1..N} [ q_p w_k |p_k - p_d(t + k T_s)|^2 + q_psi (1 - cos(psi_k - psi_s,k))     (M1)
+                        + q_u (u_k - u_s,k)^2 + q_r (r_k - omega_d,k)^2 + q_umin min(u_k - u_min, 0)^2 ]
+         + sum_{k=0..N-1} [ r_tau |tau_k - tau_s,k|^2 + r_dtau |tau_k - tau_{k-1}|^2 ]            (M2)
+    s.t. x_0 = xhat,  x_{k+1} = RK4(f, x_k, tau_k, dhat, T_s)  (E1: the nominal model in dhat)     (M3)
          |tau_k| <= tau_max                                   (the run's actuator set)           (M4)
          |tau_0 - tau_prev| <= rate_max T_sample,  |tau_k - tau_{k-1}| <= rate_max T_s          (M5)
 
-``w_k = 1`` except ``w_N = q_terminal``; ``chi_d``, ``V_d``, ``omega_d`` are the
-reference's path angle, speed and turn rate at each node: the reference is
-sampled along the whole horizon (:func:`bench.scenarios.references.reference_kernel`
-at ``t + k T_s``), never held. The heading enters only through ``1 - cos``
-(no unwrapping), and the surge floor ``u >= u_min`` (default 0: the vehicle
-otherwise may settle driving backwards) is a soft penalty.
+``w_k = 1`` except ``w_N = q_terminal``. ``(psi_s, u_s, tau_s)`` (M8) is the
+model's trim (E4) at each node's reference (ground speed ``V_d``, course
+``chi_d``, turn rate ``omega_d``, sampled along the whole horizon by
+:func:`bench.scenarios.references.reference_kernel`, never held) in ``dhat``:
+the heading that crabs into the estimated current and the turn, the surge over
+ground and the inputs that hold it. At zero tracking error every term of (M1),
+(M2) but the increments is zero in steady state: with (E1) detectable, the loop
+is offset-free (Pannocchia and Rawlings). The heading enters only through
+``1 - cos``; the surge floor ``u >= u_min`` is a soft penalty.
 
-Solver (M6): Gauss-Newton SQP on the multiple-shooting problem. Each iteration
-linearises every interval (``A_k, B_k`` and the gap ``c_k = RK4(x_k, tau_k) -
-x_{k+1}``), condenses the states out (``dx = Gamma dtau + gamma``, exact for
-the linearisation) and solves the dense QP in ``dtau`` (``2N`` variables) with
-the Gauss-Newton Hessian ``J^T J`` (every cost term is a squared residual:
-``1 - cos(a) = |(cos psi, sin psi) - (cos chi, sin chi)|^2 / 2``). Without
-finite limits the QP is unconstrained: a Cholesky solve. With limits (M4)-(M5)
-it is solved by CasADi's ``qpoases`` (dense active set). The full step
-updates inputs and states; up to ``max_iter`` iterations per sample (1: real-time
-iterations), stopping early when ``max |dtau| < step_tol``. Warm start (M7): the
-previous solution shifted by the elapsed time (inputs piecewise constant,
-states interpolated between nodes).
+Trim feasibility: at design every reference's surge trim (E4) in still water,
+sampled every 0.5 s over the run (the settings' duration, else 600 s) and one
+horizon beyond, must lie within ``trim_ratio_max`` times (M4)'s thrust; a
+reference that does not is refused (the run ends ``singular`` at t = 0, the
+message naming the force, where, the bound). The yaw trim's ratio to the fin's
+moment is reported (``config()["trim"]``), not refused. Every sample logs
+``tau_u_trim`` (N), the first node's surge trim in ``dhat``.
 
-On a plant whose inputs are not the force and moment (``remus-prestero``:
-thrust in N and rudder angle in rad, behind an allocation; :mod:`plants.base`),
-the run's actuator set bounds those inputs, not ``tau``: (M4)-(M5) are then
-the force and moment the limits allow *at the measured surge speed*,
-``plant.forces`` of the plant's default (published) parameter set with each
-input at its limit (thrust 10 N gives 10 N; 15 deg of rudder gives
-``|N_uudr| u|u| 15 deg``, 3.6 N m at 1.5 m/s; the rates alike), recomputed
-every sample and held along the horizon. The allocation's regularised inverse
-(``plants.prestero``) then never asks for more than the limit: ``|delta_r| <=
-15 deg u^4 / (u^4 + u_alloc^4)``.
+Solver (M6): Gauss-Newton SQP; each iteration linearises every interval,
+condenses the states out (``dx = Gamma dtau + gamma``) and solves the dense QP
+in ``dtau`` (2N) with the Hessian ``J^T J``: Cholesky without limits, CasADi's
+``qpoases`` with them; up to ``max_iter`` iterations (until ``max |dtau| <
+step_tol``). Warm start (M7): the previous solution shifted by the elapsed time.
 
-The command sent is the first input, clipped to (M4)-(M5) (the QP meets them
-to its tolerance; the clip makes "never beyond the limits" exact). A sample
-whose QP fails sends the shifted previous plan's first input (status 2) and
-the next sample starts from a fresh plan; ``max_failures`` failures in a row
-make the run ``singular`` with a message naming the solver's
-status: a failed solve is a result, never a crash.
+On a plant behind an allocation (``remus-prestero``, :mod:`plants.base`) the
+actuator set bounds thrust and rudder angle: (M4)-(M5) are the force and moment
+they give (``plant.forces``, default parameters) at the estimated surge through
+the water ``u_water = u - (cos psi c_x + sin psi c_y)``, held along the horizon.
+The command is the first input, clipped to (M4)-(M5). A failed QP sends the
+shifted plan's first input (status 2); ``max_failures`` in a row: ``singular``.
 
-Generated code and caching: the function that evaluates one condensed QP
-(residuals, Jacobians, the condensing recursion) is built with CasADi, code
-generated to C, compiled with the system C compiler into
-``<cache>/nmpc/<key>/nmpc_qp.so`` and called with ``ctypes``; ``<key>`` hashes
-this module's source, the nominal model's coefficients, ``N`` and ``T_s``
-(everything the generated code depends on; the weights are run-time
-parameters). A warm cache needs neither ``import casadi`` nor a compiler
-(only the constrained QP imports CasADi). Without a C compiler the same
-function runs in CasADi's virtual machine (``backend = "casadi"``, 5-10x slower).
+Generated code: the condensed QP's function, CasADi-generated C compiled into
+``<cache>/nmpc/<key>/nmpc_qp.so`` (``ctypes``); ``<key>`` hashes this module's
+source, the model's coefficients, ``N`` and ``T_s`` (weights and ``dhat`` are
+run-time parameters). Without a C compiler: CasADi's VM (``backend = "casadi"``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import math
@@ -83,26 +75,29 @@ import os
 import shutil
 import subprocess
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bench.control import ControlOutput, Controller, cache_dir, validate_gains
+from bench.control import ControlOutput, Controller, Information, cache_dir, validate_gains
 from bench.registry import controllers
 from bench.scenarios.operation import IDEAL, Actuators
 from bench.scenarios.references import reference_kernel
-from plants.remus import PAPER, RemusParams, remus_rhs
+from controllers.nmpc_estimator import (DISTURBANCE_NAMES, DisturbanceEKF, require_detectable, rollout, trim,
+                                        trim_check)
+from plants.remus import PAPER, RemusParams
 
 __all__ = ["NMPCController", "NMPCGains", "NMPCProgram", "STATUS_TEXT", "build_qp_function", "program"]
 
 #: Bump when the formulation changes (part of the cache key with this file's source).
-FORMULATION = "1"
+FORMULATION = "2"
 #: Per-sample solver status (signal ``status``).
 STATUS_TEXT = {0: "converged", 1: "iteration limit", 2: "QP failed: the shifted previous plan sent"}
 N_WEIGHTS = 9  #: q_pos, q_heading, q_u, q_r, r_tau, r_dtau, q_terminal, u_min, q_umin
-N_REF = 6  #: per node: x_d, y_d, cos chi_d, sin chi_d, V_d, omega_d
+N_REF = 8  #: per node: x_d, y_d, cos psi_s, sin psi_s, u_s, omega_d, tau_u_s, tau_r_s
+N_DIST = len(DISTURBANCE_NAMES)  #: c_x, c_y, d_u, d_r
 
 
 # ---------------------------------------------------------------------------
@@ -112,7 +107,7 @@ def build_qp_function(coefficients: tuple[float, ...], N: int, T_s: float):
     """The CasADi function ``nmpc_qp(w, p) -> (H, g, A_u, b_u, Gamma, gamma, cost)`` of (M1)-(M6).
 
     ``w = (tau_0..tau_{N-1}, x_1..x_N)`` (``8N``, column by column), ``p = (x_0 (6), tau_prev (2),
-    R (6N, node by node), weights (9))``. Outputs (dense): the condensed
+    dhat (4), R (8N, node by node), weights (9))``. Outputs (dense): the condensed
     Gauss-Newton Hessian ``H`` (2N, 2N) and gradient ``g`` (2N) in ``dtau``;
     the surge rows ``u_k = A_u dtau + b_u`` (N); the state sensitivities
     ``dx = Gamma dtau + gamma`` (6N x 2N, 6N) and the cost at ``w``.
@@ -121,27 +116,32 @@ def build_qp_function(coefficients: tuple[float, ...], N: int, T_s: float):
 
     M_1, M_2, M_3, X_u, Y_v, N_r, a_12, a_13, a_23 = coefficients
 
-    def f(x, tau):  # eqs (1), (2), the nominal model, no disturbance
+    def f(x, tau, d):  # (E1): eqs (1), (2), (36) in the current (c_x, c_y), as plants.remus.remus_kernel
         psi, u, v, r = x[2], x[3], x[4], x[5]
-        return ca.vertcat(u * ca.cos(psi) - v * ca.sin(psi), u * ca.sin(psi) + v * ca.cos(psi), r,
-                          M_1 * (X_u * u + a_23 * v * r + tau[0]), M_2 * (Y_v * v + a_13 * u * r),
-                          M_3 * (N_r * r + a_12 * u * v + tau[1]))
+        c, s = ca.cos(psi), ca.sin(psi)
+        u_c, v_c = c * d[0] + s * d[1], -s * d[0] + c * d[1]
+        u_r, v_r = u - u_c, v - v_c
+        return ca.vertcat(u * c - v * s, u * s + v * c, r,
+                          M_1 * (X_u * u_r + a_23 * v_r * r + tau[0]) + d[2] + r * v_c,
+                          M_2 * (Y_v * v_r + a_13 * u_r * r) - r * u_c,
+                          M_3 * (N_r * r + a_12 * u_r * v_r + tau[1]) + d[3])
 
-    xs, us = ca.SX.sym("x", 6), ca.SX.sym("tau", 2)
-    k1 = f(xs, us)
-    k2 = f(xs + T_s / 2 * k1, us)
-    k3 = f(xs + T_s / 2 * k2, us)
-    k4 = f(xs + T_s * k3, us)
+    xs, us, ds = ca.SX.sym("x", 6), ca.SX.sym("tau", 2), ca.SX.sym("d", N_DIST)
+    k1 = f(xs, us, ds)
+    k2 = f(xs + T_s / 2 * k1, us, ds)
+    k3 = f(xs + T_s / 2 * k2, us, ds)
+    k4 = f(xs + T_s * k3, us, ds)
     xn = xs + T_s / 6 * (k1 + 2 * k2 + 2 * k3 + k4)  # (M3)
-    step = ca.Function("rk4", [xs, us], [xn, ca.jacobian(xn, xs), ca.jacobian(xn, us)])
+    step = ca.Function("rk4", [xs, us, ds], [xn, ca.jacobian(xn, xs), ca.jacobian(xn, us)])
 
     U, X = ca.SX.sym("U", 2, N), ca.SX.sym("X", 6, N)
-    x0, tp, R, W = ca.SX.sym("x0", 6), ca.SX.sym("tp", 2), ca.SX.sym("R", N_REF, N), ca.SX.sym("W", N_WEIGHTS)
+    x0, tp, D = ca.SX.sym("x0", 6), ca.SX.sym("tp", 2), ca.SX.sym("D", N_DIST)
+    R, W = ca.SX.sym("R", N_REF, N), ca.SX.sym("W", N_WEIGHTS)
     q_pos, q_head, q_u, q_r, r_tau, r_dtau, q_term, u_min, q_umin = (W[i] for i in range(N_WEIGHTS))
     G_prev, g_prev, x_prev = ca.SX.zeros(6, 2 * N), ca.SX.zeros(6), x0
     J_rows, r_rows, A_u, b_u, Gs, gs = [], [], [], [], [], []
     for k in range(N):
-        Fk, Ak, Bk = step(x_prev, U[:, k])
+        Fk, Ak, Bk = step(x_prev, U[:, k], D)
         G = ca.mtimes(Ak, G_prev)
         G[:, 2 * k:2 * k + 2] += Bk
         g = ca.mtimes(Ak, g_prev) + Fk - X[:, k]  # the gap closes in the linearisation
@@ -152,7 +152,7 @@ def build_qp_function(coefficients: tuple[float, ...], N: int, T_s: float):
                          ca.sqrt(q_head / 2) * (ca.cos(xk[2]) - Rk[2]), ca.sqrt(q_head / 2) * (ca.sin(xk[2]) - Rk[3]),
                          ca.sqrt(q_u) * (xk[3] - Rk[4]), ca.sqrt(q_r) * (xk[5] - Rk[5]),
                          ca.sqrt(q_umin) * ca.fmin(xk[3] - u_min, 0),
-                         ca.sqrt(r_tau) * U[:, k], ca.sqrt(r_dtau) * (U[:, k] - u_prev))  # (M2)
+                         ca.sqrt(r_tau) * (U[:, k] - Rk[6:8]), ca.sqrt(r_dtau) * (U[:, k] - u_prev))  # (M2)
         Jx, Ju = ca.jacobian(res, xk), ca.jacobian(res, ca.vec(U))
         J_rows.append(ca.mtimes(Jx, G) + Ju)
         r_rows.append(res + ca.mtimes(Jx, g))
@@ -163,7 +163,7 @@ def build_qp_function(coefficients: tuple[float, ...], N: int, T_s: float):
         G_prev, g_prev, x_prev = G, g, xk
     J, r = ca.vertcat(*J_rows), ca.vertcat(*r_rows)
     w = ca.vertcat(ca.vec(U), ca.vec(X))
-    p = ca.vertcat(x0, tp, ca.vec(R), W)
+    p = ca.vertcat(x0, tp, D, ca.vec(R), W)
     outs = [ca.mtimes(J.T, J), ca.mtimes(J.T, r), ca.vertcat(*A_u), ca.vertcat(*b_u), ca.vertcat(*Gs),
             ca.vertcat(*gs), 0.5 * ca.dot(r, r)]
     return ca.Function("nmpc_qp", [w, p], [ca.densify(o) for o in outs])
@@ -194,7 +194,7 @@ class NMPCProgram:
 
     def __init__(self, coefficients: tuple[float, ...], N: int, T_s: float, backend: str = "auto"):
         self.N, self.T_s = int(N), float(T_s)
-        self.n_w, self.n_p = 8 * self.N, 8 + N_REF * self.N + N_WEIGHTS
+        self.n_w, self.n_p = 8 * self.N, 8 + N_DIST + N_REF * self.N + N_WEIGHTS
         n = 2 * self.N
         self.shapes = [(n, n), (n,), (self.N, n), (self.N,), (6 * self.N, n), (6 * self.N,), ()]
         self.key = cache_key(coefficients, N, T_s)
@@ -270,23 +270,20 @@ class NMPCProgram:
         return out
 
 
-class _quiet_stdout:
+@contextlib.contextmanager
+def _quiet_stdout():
     """Redirect the process's file descriptor 1 to /dev/null (C libraries print there)."""
+    import sys
 
-    def __enter__(self):
-        import sys
-
-        sys.stdout.flush()
-        self._saved = os.dup(1)
-        self._null = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(self._null, 1)
-        return self
-
-    def __exit__(self, *exc):
-        os.dup2(self._saved, 1)
-        os.close(self._saved)
-        os.close(self._null)
-        return False
+    sys.stdout.flush()
+    saved, null = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 1)
+    try:
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(null)
 
 
 def _compiler() -> str | None:
@@ -309,24 +306,25 @@ def program(coefficients: tuple[float, ...], N: int, T_s: float, backend: str = 
 # ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class NMPCGains:
-    """Horizon, weights and solver settings of (M1)-(M7); defaults after PEERS.md section 3.
+    """Horizon, weights, estimator and solver settings of (M1)-(M8), (E1)-(E3); defaults after PEERS.md section 3.
 
     Weights multiply squared residuals in SI units: ``q_pos`` (1/m^2),
     ``q_heading`` (1, on ``1 - cos``), ``q_u`` (s^2/m^2), ``q_r`` (s^2/rad^2),
-    ``q_umin`` (s^2/m^2), ``r_tau`` (1/N^2 and 1/(N m)^2) and ``r_dtau`` (the
-    same, per interval's increment). The inputs are nearly free (PEERS.md:
-    1e-4 on ``tau`` leaves 1-2 mm, 1e-2 on its increments stops the loop
-    settling).
+    ``q_umin`` (s^2/m^2), ``r_tau`` (1/N^2 and 1/(N m)^2, on the distance to the
+    trim) and ``r_dtau`` (the same, per interval's increment). The defaults are
+    paper-scale (the paper's eq (36) disturbances: ``d_u``, ``d_r`` estimated, no
+    current); REMUS scale: ``datasets/gains/nmpc-remus.toml``. A disturbance is
+    estimated iff its ``sigma_*`` is positive; the set must be detectable (E2).
     """
 
     horizon: int = 20  #: shooting intervals N (1)
     interval: float = 0.3  #: shooting interval T_s (s): 6 s ahead (0.15 s, 3 s ahead, lost the line under limits)
     sample_period: float = 0.05  #: the law's own sample period (s); a multiple of the control period
     q_pos: float = 1.0  #: position weight (1/m^2), (M1)
-    q_heading: float = 0.1  #: heading weight on 1 - cos(psi - chi_d) (1), (M1); <= 0.3 (PEERS.md)
+    q_heading: float = 0.1  #: heading weight on 1 - cos(psi - psi_s) (1), (M1); <= 0.3 (PEERS.md)
     q_u: float = 1e-3  #: surge speed weight (s^2/m^2), (M1)
     q_r: float = 1e-3  #: yaw-rate weight (s^2/rad^2), (M1)
-    r_tau: float = 1e-6  #: input weight (1/N^2, 1/(N m)^2), (M2)
+    r_tau: float = 1e-6  #: input weight on tau - tau_s (1/N^2, 1/(N m)^2), (M2)
     r_dtau: float = 1e-4  #: input-increment weight (same units), (M2)
     q_terminal: float = 10.0  #: multiplier of the last node's position weight (1), (M1)
     u_min: float = 0.0  #: soft floor of the predicted surge (m/s), (M1)
@@ -334,6 +332,20 @@ class NMPCGains:
     max_iter: int = 2  #: Gauss-Newton SQP iterations per sample (1: real-time iterations), (M6)
     step_tol: float = 1e-4  #: stop iterating when max |d tau| is below this (N, N m), (M6)
     max_failures: int = 5  #: failed QPs in a row before the run ends singular (1)
+    sigma_current: float = 0.0  #: random-walk intensity of (c_x, c_y) (m/s/sqrt(s)); 0: no current, (E1)
+    sigma_d_u: float = 0.1  #: random-walk intensity of d_u (m/s^2/sqrt(s)); 0: not estimated, (E1)
+    sigma_d_r: float = 0.1  #: random-walk intensity of d_r (rad/s^2/sqrt(s)); 0: not estimated, (E1)
+    prior_current: float = 0.5  #: initial standard deviation of c_x, c_y (m/s), (E3)
+    prior_d_u: float = 0.5  #: initial standard deviation of d_u (m/s^2), (E3)
+    prior_d_r: float = 0.5  #: initial standard deviation of d_r (rad/s^2), (E3)
+    sigma_accel: float = 1e-3  #: process noise on u, v: model error (m/s/sqrt(s)), (E3)
+    sigma_yaw_accel: float = 1e-3  #: process noise on r (rad/s/sqrt(s)), (E3)
+    meas_pos: float = 1e-3  #: assumed measurement noise of x, y (m, standard deviation), (E3)
+    meas_psi: float = 1e-3  #: of psi (rad), (E3)
+    meas_vel: float = 1e-3  #: of u, v (m/s), (E3)
+    meas_r: float = 1e-3  #: of r (rad/s), (E3)
+    current_max: float = 2.0  #: the current estimate is kept within |c| <= current_max (m/s), (E3)
+    trim_ratio_max: float = 1.0  #: refuse a reference whose surge trim (E4) exceeds (M4) times this (1)
 
     def __post_init__(self) -> None:
         validate_gains(self)
@@ -341,7 +353,7 @@ class NMPCGains:
             v = getattr(self, name)
             if v != int(v) or v < 1:
                 raise ValueError(f"gain '{name}': found {v!r}, expected a positive whole number")
-        for name in ("interval", "sample_period"):
+        for name in ("interval", "sample_period", "meas_pos", "meas_psi", "meas_vel", "meas_r", "trim_ratio_max"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"gain '{name}': found {getattr(self, name)!r}, expected a finite positive number")
 
@@ -350,69 +362,74 @@ class NMPCGains:
         return np.array([self.q_pos, self.q_heading, self.q_u, self.q_r, self.r_tau, self.r_dtau,
                          self.q_terminal, self.u_min, self.q_umin])
 
-
-def _rk4_rollout(x0: np.ndarray, U: np.ndarray, T_s: float, coefficients) -> np.ndarray:
-    """Nominal states at the nodes for inputs ``U`` (N, 2) from ``x0`` (6,): (N, 6)."""
-    out = np.empty((len(U), 6))
-    x = np.asarray(x0, dtype=float)
-
-    def f(s, tau):
-        return np.array(remus_rhs(s[2], s[3], s[4], s[5], tau[0], tau[1], 0.0, 0.0, *coefficients))
-
-    for k, tau in enumerate(U):
-        k1 = f(x, tau)
-        k2 = f(x + T_s / 2 * k1, tau)
-        k3 = f(x + T_s / 2 * k2, tau)
-        k4 = f(x + T_s * k3, tau)
-        x = x + T_s / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        out[k] = x
-    return out
+    def estimated(self) -> np.ndarray:
+        """Which of :data:`~controllers.nmpc_estimator.DISTURBANCE_NAMES` the EKF estimates, (4,) bool."""
+        return np.array([self.sigma_current, self.sigma_current, self.sigma_d_u, self.sigma_d_r]) > 0
 
 
 @controllers.register("nmpc")
 class NMPCController(Controller):
-    """Nonlinear MPC: multiple shooting, RK4, Gauss-Newton SQP (generated code), hard input and rate bounds."""
+    """Offset-free NMPC: an EKF of current / input disturbances, multiple shooting, RK4, Gauss-Newton SQP."""
 
     name = "nmpc"
-    description = "Nonlinear MPC: multiple shooting, RK4, Gauss-Newton SQP in generated code, input and rate bounds"
-    equations = "(M1)-(M7) of docs/peers.md: eqs (1), (2) as the prediction model, RK4 multiple shooting"
+    description = ("Offset-free NMPC: EKF of current and input disturbances, multiple shooting, RK4, Gauss-Newton "
+                   "SQP in generated code, input and rate bounds")
+    equations = "(M1)-(M8), (E1)-(E4) of docs/peers.md: eqs (1), (2), (36) in a current as the prediction model"
+    information = Information(model="nominal", velocity="ground", current="estimated",
+                              preview=NMPCGains.horizon * NMPCGains.interval)
     state_names = ()
-    signal_names = ("solve_time", "iterations", "status", "u_d", "v_d", "e_u", "e_v")
+    signal_names = ("solve_time", "iterations", "status", "u_d", "v_d", "e_u", "e_v",
+                    "c_x_hat", "c_y_hat", "d_u_hat", "d_r_hat", "u_water", "tau_u_trim")
     signal_units = {"solve_time": "s", "iterations": "1", "status": "1 (0 converged, 1 iteration limit, 2 failed)",
-                    "u_d": "m/s", "v_d": "m/s", "e_u": "m/s", "e_v": "m/s"}
+                    "u_d": "m/s", "v_d": "m/s", "e_u": "m/s", "e_v": "m/s", "c_x_hat": "m/s", "c_y_hat": "m/s",
+                    "d_u_hat": "m/s^2", "d_r_hat": "rad/s^2", "u_water": "m/s", "tau_u_trim": "N"}
     Gains = NMPCGains
 
     def __init__(self, model: RemusParams = PAPER, gains: NMPCGains | None = None, **overrides: float):
         super().__init__(model, gains, **overrides)
-        self.sample_period = float(self.gains.sample_period)
+        g = self.gains
+        self.information = replace(type(self).information, preview=g.horizon * g.interval)
+        require_detectable(self.model, g.estimated())  # (E2)
+        self.sample_period = float(g.sample_period)
         self.actuators: Actuators = IDEAL
         self._allocated = None  # (plant, its default parameters' coefficients) on a plant behind an allocation
+        self._duration = 0.0  # s: the run's, for the trim check (prepare; 0: unknown, 600 s checked)
         self._refs = np.zeros((10, 0))
+        self._refused: list[str | None] = []
+        self._trim_report: list[dict[str, float]] = []
         self._program: NMPCProgram | None = None
         self._qp = None  # the constrained QP solver (CasADi conic), built when limits are finite
+        self._ekf = DisturbanceEKF.from_gains(g, self.model.coefficients())
         self.reset(0)
 
     # --- run context --------------------------------------------------------
     def set_actuators(self, actuators: Actuators) -> None:
-        """Take (M4)-(M5)'s bounds from an actuator set (the run's; default ideal: no bounds)."""
+        """Take (M4)-(M5)'s bounds and (E3)'s lags from an actuator set (the run's; default ideal: none)."""
         self.actuators = actuators
+        self._ekf.lags = np.array([actuators.lag_u, actuators.lag_r], dtype=float)
 
     def prepare(self, context: Any) -> None:
-        """The run context (engine hook): bounds and rates from ``context.settings.actuators``."""
+        """The run context (engine hook): bounds and rates from ``context.settings.actuators``, the duration."""
         settings = getattr(context, "settings", None)
         if settings is not None and getattr(settings, "actuators", None) is not None:
             self.set_actuators(settings.actuators)
+        self._duration = float(getattr(settings, "duration", None) or 0.0)
         plant = getattr(context, "plant", None)
         # the limits act on the plant's own inputs: mapped to (tau_u, tau_r) per sample (module docstring)
         self._allocated = None if plant is None or plant.direct else (plant, tuple(plant.params().coefficients()))
 
     def design(self, references: np.ndarray) -> None:
-        """Keep the reference coefficients ``(n, B)``: the horizon samples them at future times
-        (:func:`bench.scenarios.references.reference_kernel`, whatever the reference family's size)."""
+        """Keep the reference coefficients ``(n, B)`` (the horizon samples them at future times) and check
+        every reference's still-water trim (E4) against (M4) over the run: an infeasible one is refused."""
         references = np.asarray(references, dtype=float)
         if references.ndim != 2:
             raise ValueError(f"references: found shape {references.shape}, expected (n_coefficients, B)")
         self._refs = references.copy()
+        tt = np.arange(0.0, (self._duration or 600.0) + self.gains.horizon * self.gains.interval + 1e-9, 0.5)
+        ratio = self.gains.trim_ratio_max
+        checks = [trim_check(self.model, tt, *self._path(tt, i)[2:], lambda u: ratio * self._bounds(u)[0], self.name)
+                  for i in range(self._refs.shape[1])]
+        self._trim_report, self._refused = [c[0] for c in checks], [c[1] for c in checks]
         self.program()
 
     def program(self) -> NMPCProgram:
@@ -421,48 +438,52 @@ class NMPCController(Controller):
         return self._program
 
     def reset(self, batch: int) -> np.ndarray:
-        """No integrators; clears the plans, held commands and failure counts of ``batch`` elements."""
-        N = self.gains.horizon
-        self._plans: list[np.ndarray | None] = [None] * batch
+        """No integrators; clears the plans, the EKF, held commands and failure counts of ``batch`` elements."""
+        self._plans: list[tuple[np.ndarray, np.ndarray] | None] = [None] * batch
         self._t_last = np.full(batch, -np.inf)
         self._held_tau = np.zeros((2, batch))
         self._held_sig = np.zeros((len(self.signal_names), batch))
         self._failures = np.zeros(batch, dtype=int)
-        self._N = N
+        self._ekf.reset(batch)
+        if len(self._refused) != batch:
+            self._refused = [None] * batch
         return np.zeros((0, batch))
 
     # --- one solve ----------------------------------------------------------
-    def _reference_nodes(self, t: float, i: int) -> np.ndarray:
-        g = self.gains
-        tt = t + g.interval * np.arange(1, g.horizon + 1)
+    def _path(self, tt: np.ndarray, i: int):
+        """``(x_d, y_d, V_d, chi_d, omega_d)`` of reference ``i`` at times ``tt``: position (m), ground speed
+        (m/s), course (rad), turn rate (rad/s)."""
         x_d, y_d, x1, y1, x2, y2, _, _ = (np.broadcast_to(v, tt.shape) for v in reference_kernel(tt, *self._refs[:, i]))
         V = np.hypot(x1, y1)
-        chi = np.arctan2(y1, x1)
         omega = np.where(V > 1e-9, (x1 * y2 - y1 * x2) / np.maximum(V, 1e-9) ** 2, 0.0)
-        # the heading of a steady turn: the course minus the nominal model's crab angle atan(v/u) with
-        # v/u = -a_13 r / Y_v (sway equilibrium of eq (2)); 0 on a line
-        psi_ref = chi - np.arctan(-self.model.a_13 * omega / self.model.Y_v)
-        return np.stack([x_d, y_d, np.cos(psi_ref), np.sin(psi_ref), V, omega], axis=1)  # (N, 6)
+        return x_d, y_d, V, np.arctan2(y1, x1), omega
 
-    def _bounds(self, u: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """(M4)'s ``tau_max`` and (M5)'s rates, (2,) each; on an allocated plant at the surge speed ``u`` (m/s)."""
+    def _reference_nodes(self, t: float, i: int, d=(0.0, 0.0, 0.0, 0.0)) -> np.ndarray:
+        """Node k's reference at ``t + k T_s`` and its trim (M8) in the disturbance ``d``: (N, 8)."""
+        g = self.gains
+        tt = t + g.interval * np.arange(1, g.horizon + 1)
+        x_d, y_d, V, chi, omega = self._path(tt, i)
+        psi_s, u_s, tau_u, tau_r, _ = trim(self.model, V, chi, omega, d)
+        return np.stack([x_d, y_d, np.cos(psi_s), np.sin(psi_s), u_s, omega, tau_u, tau_r], axis=1)
+
+    def _bounds(self, u=0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(M4)'s ``tau_max`` and (M5)'s rates, (2,) each (or (2, n) for an array ``u``); on an allocated plant at
+        the surge through the water ``u`` (m/s)."""
         a = self.actuators
         tau_max = np.array([a.tau_u_max, a.tau_r_max], dtype=float)
         rate = np.array([a.tau_u_rate_max, a.tau_r_rate_max], dtype=float)
         if self._allocated is None:
             return tau_max, rate
         plant, P = self._allocated
-        u = float(u)
 
-        def exerted(limit: float, j: int) -> float:  # force (j = 0) or moment (j = 1) of input j at its limit
+        def exerted(limit: float, j: int):  # force (j = 0) or moment (j = 1) of input j at its limit
             if not math.isfinite(limit):
-                return math.inf
+                return np.full(np.shape(u), math.inf)
             inputs = (limit, 0.0) if j == 0 else (0.0, limit)
-            return abs(float(plant.forces(u, 0.0, 0.0, *inputs, *P)[j]))
+            return np.abs(np.asarray(plant.forces(np.asarray(u, dtype=float), 0.0, 0.0, *inputs, *P)[j], dtype=float))
 
         return (np.array([exerted(tau_max[0], 0), exerted(tau_max[1], 1)]),
                 np.array([exerted(rate[0], 0), exerted(rate[1], 1)]))
-
     def _solve_qp(self, H, g, U, tp, tau_max, rate, dt_first, i: int = 0):
         """The QP in ``dtau`` (2N) of batch element ``i``; ``None`` when it fails.
 
@@ -512,46 +533,50 @@ class NMPCController(Controller):
         d = np.asarray(sol["x"]).ravel()
         return d if np.all(np.isfinite(d)) else None
 
-    def _solve(self, t: float, x0: np.ndarray, i: int) -> tuple[np.ndarray, list[float]]:
+    def _solve(self, t: float, x0: np.ndarray, d: np.ndarray, i: int) -> tuple[np.ndarray, list[float]]:
+        """One sample of element ``i`` from the estimate ``x0`` (6,), ``d`` (4,): the command and the signals."""
         g = self.gains
         N, T_s = g.horizon, g.interval
         prog = self.program()
-        coeffs = self.model.coefficients()
         tp = self._held_tau[:, i].copy()
         plan = self._plans[i]
         elapsed = t - self._t_last[i]
         if plan is None or not np.isfinite(elapsed):
             U = np.zeros((N, 2))
-            X = _rk4_rollout(x0, U, T_s, coeffs)
+            X = rollout(x0, d, U, T_s, self.model.coefficients())
         else:  # (M7): shift the previous solution by the elapsed time
             U_old, X_old = plan
-            nodes = np.vstack([x0, X_old])  # node 0 = now (the measurement)
+            nodes = np.vstack([x0, X_old])  # node 0 = now (the estimate)
             tk = elapsed + T_s * np.arange(1, N + 1)
             idx = np.minimum(tk / T_s, N)
             lo = np.minimum(np.floor(idx).astype(int), N - 1)
             frac = (idx - lo)[:, None]
             X = nodes[lo] + frac * (nodes[np.minimum(lo + 1, N)] - nodes[lo])
             U = U_old[np.minimum(((elapsed + T_s * np.arange(N)) // T_s).astype(int), N - 1)]
-        tau_max, rate = self._bounds(x0[3])
+        u_water = x0[3] - (math.cos(x0[2]) * d[0] + math.sin(x0[2]) * d[1])
+        tau_max, rate = self._bounds(u_water)
         # the rate bound starts from the last command inside this sample's box (on an allocated plant the box
         # moves with the speed; elsewhere the last command is always inside it and this is that command)
         tp_box = np.clip(tp, -tau_max, tau_max)
         dt_first = self.sample_period
-        p = np.concatenate([x0, tp, self._reference_nodes(t, i).ravel(), g.weights()])
+        nodes_ref = self._reference_nodes(t, i, d)
+        trim_u = float(nodes_ref[0, 6])
+        nodes_ref[:, 6:8] = np.clip(nodes_ref[:, 6:8], -tau_max, tau_max)  # (M2)'s target within (M4)
+        p = np.concatenate([x0, tp, d, nodes_ref.ravel(), g.weights()])
         status, its = 1, 0
         t0 = time.perf_counter()
         for _ in range(int(g.max_iter)):
             w = np.concatenate([U.ravel(), X.ravel()])
             H, grad, _, _, Gam, gam, _ = prog.evaluate(w, p)
-            d = self._solve_qp(H, grad, U, tp_box, tau_max, rate, dt_first, i)
-            if d is None:
+            dtau = self._solve_qp(H, grad, U, tp_box, tau_max, rate, dt_first, i)
+            if dtau is None:
                 status = 2
                 break
             its += 1
-            dx = Gam @ d + gam
-            U = U + d.reshape(N, 2)
+            dx = Gam @ dtau + gam
+            U = U + dtau.reshape(N, 2)
             X = X + dx.reshape(N, 6)
-            if np.max(np.abs(d)) < g.step_tol:
+            if np.max(np.abs(dtau)) < g.step_tol:
                 status = 0
                 break
         solve_time = time.perf_counter() - t0
@@ -567,23 +592,35 @@ class NMPCController(Controller):
         hi = np.minimum(tau_max, tp_box + rate * dt_first)
         tau = np.clip(U[0], lo, hi)
         u_d, v_d = X[0, 3], X[0, 4]
-        return tau, [solve_time, float(its), float(status), u_d, v_d, x0[3] - u_d, x0[4] - v_d]
+        return tau, [solve_time, float(its), float(status), u_d, v_d, x0[3] - u_d, x0[4] - v_d, *d, u_water, trim_u]
 
     def compute(self, t: float, x: np.ndarray, ref: np.ndarray, z: np.ndarray) -> ControlOutput:
-        """Solve where a sample is due (every ``sample_period``), else hold the last command and signals."""
+        """Where a sample is due (every ``sample_period``): the EKF (E3) on the measurement with the command held
+        since the last sample, then the solve; else hold the last command and signals."""
         B = x.shape[1]
         if len(self._plans) != B:
             self.reset(B)
-        due = t >= self._t_last + self.sample_period - 1e-9
-        for i in np.flatnonzero(due):
-            tau, sig = self._solve(t, np.asarray(x[:, i], dtype=float), i)
+        due = np.flatnonzero(t >= self._t_last + self.sample_period - 1e-9)
+        if len(due):
+            last = self._t_last[due]
+            self._ekf.step(due, np.asarray(x[:, due], dtype=float), self._held_tau[:, due],
+                           np.where(np.isfinite(last), t - last, 0.0))
+        refused = np.array([m is not None for m in self._refused], dtype=bool)
+        for i in due:
+            if refused[i]:  # refused at design: no command, the run ends singular at its first sample
+                self._t_last[i] = t
+                continue
+            xh = self._ekf.xhat[:, i]
+            tau, sig = self._solve(t, xh[:6].copy(), xh[6:].copy(), i)
             self._held_tau[:, i] = tau
             self._held_sig[:, i] = sig
-        singular = self._failures >= self.gains.max_failures
+        singular = (self._failures >= self.gains.max_failures) | refused
         signals = {name: self._held_sig[j].copy() for j, name in enumerate(self.signal_names)}
         return ControlOutput(tau=self._held_tau.copy(), z_dot=np.zeros((0, B)), signals=signals, singular=singular)
 
     def singular_message(self, t: float, signals: dict[str, np.ndarray], i: int) -> str:
+        if i < len(self._refused) and self._refused[i] is not None:
+            return self._refused[i]
         return (f"{self.name}: the QP failed {self.gains.max_failures} samples in a row (last status "
                 f"{int(signals['status'][i])}: {STATUS_TEXT.get(int(signals['status'][i]), '?')}) at t = {t:.3f} s")
 
@@ -594,4 +631,7 @@ class NMPCController(Controller):
                          "qp": "Cholesky (no limits) / qpOASES (limits)",
                          "backend": prog.backend if prog else None, "cache_key": prog.key if prog else None,
                          "actuators": self.actuators.as_dict()}
+        out["estimator"] = {"method": "EKF (E3) of the augmented model (E1)",
+                            "estimated": [n for n, e in zip(DISTURBANCE_NAMES, self.gains.estimated()) if e]}
+        out["trim"] = self._trim_report  # (E4) per reference at design: largest |tau_u| (N), |tau_r| (N m), ratios
         return out

@@ -27,7 +27,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from bench.control import Controller, validate_gains
+from bench.control import Controller, Information, validate_gains
 from bench.registry import controllers
 
 __all__ = [
@@ -230,4 +230,6 @@ class PaperSMC(SlidingModeController):
     name = "smc"
     description = "The paper's SMC: desired velocities eq (10), surfaces (16)-(17), control (22)-(24)"
     equations = "eqs (10), (16)-(24)"
+    #: Designs on its nominal model, measures the velocity over ground, knows no current, reads no preview.
+    information = Information(model="nominal", velocity="ground", current="unknown", preview=0.0)
     saturated = True

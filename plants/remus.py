@@ -15,12 +15,20 @@ the yaw acceleration (rad/s^2), eq (36).
 
 The paper writes ``M_6``, ``a_26`` and ``a_16`` in eq (36); they are ``M_3``,
 ``a_23`` and ``a_13`` (``docs/equations.md`` section 1).
+
+Parameter sets: ``paper`` and ``prestero2001`` are defined here; identified
+sets are data, ``plants/remus-3dof.toml`` (package data), written by ``bench
+identify --out`` (:mod:`bench.studies.identify`) and read by
+:func:`load_parameter_sets`: ``prestero-identified``, this structure fitted to
+manoeuvres of ``remus-prestero``, the design model of the suite ``remus``.
 """
 
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -35,6 +43,9 @@ __all__ = [
     "RemusParams",
     "STATE_NAMES",
     "INPUT_NAMES",
+    "SET_INFO",
+    "TOML_PATH",
+    "load_parameter_sets",
     "remus_kernel",
     "remus_rhs",
     "rhs",
@@ -161,6 +172,90 @@ PAPER = RemusParams(
 PRESTERO2001 = replace(PAPER, N_rdot=-4.88, name="prestero2001")
 
 PARAMETER_SETS: dict[str, RemusParams] = {"paper": PAPER, "prestero2001": PRESTERO2001}
+
+# ---------------------------------------------------------------------------
+# identified parameter sets (data: plants/remus-3dof.toml, written by `bench identify --out`)
+# ---------------------------------------------------------------------------
+#: The identified sets' file (package data beside this module): ``prestero-identified``, the design model of
+#: the suite ``remus`` (:mod:`bench.studies.identify`).
+TOML_PATH = Path(__file__).with_name("remus-3dof.toml")
+#: Keys of one ``[sets.<name>]`` table of that file.
+SET_KEYS = ("actuators", "coefficients", "command", "description", "method", "params", "plant", "residuals")
+
+
+def _check_residuals(value: Any, where: str) -> None:
+    """The ``residuals`` of a set: nested tables whose leaves are finite numbers or strings (reported, not used)."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_residuals(v, f"{where}.{k}")
+    elif isinstance(value, bool) or not (isinstance(value, str) or (isinstance(value, (int, float))
+                                                                    and math.isfinite(value))):
+        raise ValueError(f"field '{where}': found {value!r}, expected a finite number or a string")
+
+
+def load_parameter_sets(path: str | Path = TOML_PATH) -> tuple[dict[str, RemusParams], dict[str, dict[str, Any]]]:
+    """``({name: params}, {name: info})`` from an identified-set file (``plants/remus-3dof.toml``).
+
+    Each ``[sets.<name>]`` holds ``coefficients`` (every field of
+    :class:`RemusParams` as ``{value, unit, source}``, read strictly by the
+    helper of :func:`plants.prestero.load_parameter_sets`: an unknown or
+    missing coefficient, a wrong unit, a non-finite value is a one-line
+    ``ValueError`` naming the file and the field), and strings ``description``,
+    ``command`` (what made it), ``plant``, ``params``, ``actuators``,
+    ``method``, and the table ``residuals``: ``info`` is everything but the
+    coefficients.
+    """
+    from plants.prestero import _entry  # the house's strict coefficient reader (one copy of it)
+
+    path = Path(path)
+    where = str(path)
+    with open(path, "rb") as fh:
+        table = tomllib.load(fh)
+    for key in table:
+        if key not in ("id", "sets"):
+            raise ValueError(f"{where}: unknown key '{key}', expected one of: id, sets")
+    if table.get("id", "remus-3dof") != "remus-3dof":
+        raise ValueError(f"{where}: field 'id': found {table['id']!r}, expected 'remus-3dof'")
+    sets_table = table.get("sets")
+    if not isinstance(sets_table, dict) or not sets_table:
+        raise ValueError(f"{where}: field 'sets': found {sets_table!r}, expected a table of parameter sets")
+    units = RemusParams.units()
+    sets: dict[str, RemusParams] = {}
+    info: dict[str, dict[str, Any]] = {}
+    for name, body in sets_table.items():
+        here = f"{where} [sets.{name}]"
+        if not isinstance(body, dict):
+            raise ValueError(f"{here}: found {body!r}, expected a table")
+        for key in body:
+            if key not in SET_KEYS:
+                raise ValueError(f"{here}: unknown key '{key}', expected one of: {', '.join(SET_KEYS)}")
+        for key in SET_KEYS:
+            if key not in ("coefficients", "residuals") and not (isinstance(body.get(key), str) and body[key]):
+                raise ValueError(f"{here}: field '{key}': found {body.get(key)!r}, expected a non-empty string")
+        coeffs = body.get("coefficients")
+        if not isinstance(coeffs, dict):
+            raise ValueError(f"{here}: field 'coefficients': found {coeffs!r}, expected a table")
+        values = {k: _entry(v, here, k, units)[0] for k, v in coeffs.items()}
+        missing = [n for n in units if n not in values]
+        if missing:
+            raise ValueError(f"{here}: missing coefficients: {', '.join(missing)}")
+        residuals = body.get("residuals", {})
+        if not isinstance(residuals, dict):
+            raise ValueError(f"{here}: field 'residuals': found {residuals!r}, expected a table")
+        _check_residuals(residuals, "residuals")
+        try:
+            sets[name] = RemusParams(**values, name=name)
+        except ValueError as exc:
+            raise ValueError(f"{here}: {exc}") from None
+        info[name] = {k: v for k, v in body.items() if k != "coefficients"}
+    return sets, info
+
+
+_IDENTIFIED, SET_INFO = load_parameter_sets()
+for _name in _IDENTIFIED:
+    if _name in PARAMETER_SETS:
+        raise ValueError(f"{TOML_PATH}: parameter set '{_name}' is defined in plants/remus.py")
+PARAMETER_SETS.update(_IDENTIFIED)
 
 
 def remus_rhs(psi, u, v, r, tau_u, tau_r, d_1, d_2, M_1, M_2, M_3, X_u, Y_v, N_r, a_12, a_13, a_23):

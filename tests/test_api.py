@@ -104,8 +104,8 @@ def test_api_accepts_gains_actuators_and_noise():
     assert tuned.config["controller"]["gains"]["k_x"] == 0.8
     limited = bench.run("smc", "line", duration=1, actuators="remus-limits", noise={"std_x": 0.01})
     s = limited.config["settings"]
-    assert s["actuators"]["tau_r_max"] == 4.83 and s["noise"]["std_x"] == 0.01
-    assert np.all(np.abs(limited.trace["tau_r"]) <= 4.83 + 1e-12)
+    assert s["actuators"]["tau_r_max"] == 3.62 and s["noise"]["std_x"] == 0.01  # datasets/actuators/remus-limits.toml
+    assert np.all(np.abs(limited.trace["tau_r"]) <= 3.62 + 1e-12)
 
 
 def test_load_is_the_datasets_loader(tmp_path):

@@ -57,14 +57,13 @@ OFFSET_KEPT = 1.0
 EXPECTED = {
     **{(c, case): "tracks" for c in ("smc", "smc-corrected", "lqr", "los", "nmpc")
        for case in ("line", "offset-line", "circle")},
-    # issue 13: the offset point's ball, |e| <= |delta_1| / k_e (B9); ~0.6-0.7 |delta_1| measured
-    **{("backstepping", case): "within its ball" for case in ("line", "offset-line", "circle")},
+    # issue 13: the offset point's ball, |e| <= |delta_1| / k_e (B9); ~0.6-0.7 |delta_1| measured. Since issue 17
+    # (the skew-symmetric part of r g left uncancelled) the law is singular only when reversing: on every case,
+    # the loiter's underway start included, it ends within its ball
+    **{("backstepping", case): "within its ball" for case in CASES},
     ("smc-ashrafiuon", "offset-line"): "keeps the offset",
     ("smc-ashrafiuon", "circle"): "singular at t = 0",
     ("smc-ashrafiuon", "line"): "runs",  # the paper claims nothing here (see test_ashrafiuon_on_the_line)
-    # backstepping's failure mode (PEERS.md section 2): started underway beside the loiter circle, its start-up
-    # commands reverse the vehicle (u < -10 m/s) and g_2 of (B5) vanishes within a second
-    ("backstepping", "loiter"): "singular: reverses",
 }
 
 _RUNS: dict[str, dict] = {}
@@ -119,9 +118,6 @@ def test_every_controller_on_every_case_meets_its_claim(name, case):
         bound = abs(g["delta_1"]) / g["k_e"]
         e = last_10_s(r)
         assert e.max() <= bound and e.max() >= 0.4 * bound  # inside the ball, and the offset is real
-    elif claim == "singular: reverses":
-        assert r.status == "singular" and r.message.startswith("backstepping: |g_2| = "), r.message
-        assert np.nanmin(r.trace["u"]) < 0.0
     elif claim == "keeps the offset":
         assert r.status == "ok", r.message
         assert last_10_s(r).min() > OFFSET_KEPT

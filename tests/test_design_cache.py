@@ -76,10 +76,10 @@ from bench import registry
 from bench.control import RunContext
 from bench.scenarios import SimSettings
 from bench.scenarios.operation import load_actuators
-from controllers.lqr import LQRController
+from controllers.lqr import LQRPlantController
 plant = registry.plants.get("remus-prestero")
 act = load_actuators("datasets/actuators/remus-prestero.toml")
-c = LQRController()
+c = LQRPlantController()
 c.prepare(RunContext(plant, (plant.params(),), SimSettings(control_period=0.05, actuators=act), 0.05, 0.05))
 c.design(np.stack([registry.cases.get(n).coefficients() for n in ("transit", "loiter")], axis=1))
 print(json.dumps({"control": "control" in sys.modules, "args": c.kernel_args().tolist(),
@@ -88,7 +88,7 @@ print(json.dumps({"control": "control" in sys.modules, "args": c.kernel_args().t
 
 
 def test_lqr_design_on_the_plant_is_cached_too(tmp_path):
-    """Issue 12's design on remus-prestero (through its allocation, the actuators' authority) is cached on disk like
+    """lqr-plant's design on remus-prestero (through its allocation, the actuators' authority) is cached on disk like
     the paper-form designs: warm, the same gains bit for bit and python-control never imported."""
     import os
 

@@ -182,7 +182,8 @@ def test_as_iosys_names_parameters_and_its_one_plant_definition():
     by_override = control.linearize(sys, x0, u0, params={"N_rdot": PRESTERO2001.N_rdot})
     np.testing.assert_array_equal(by_name.A, by_override.A)
     assert by_override.B[5, 1] == pytest.approx(PRESTERO2001.M_3) and PRESTERO2001.M_3 > 4 * PAPER.M_3
-    with pytest.raises(ValueError, match=r"parameter set 'remus': expected one of \['paper', 'prestero2001'\]"):
+    with pytest.raises(ValueError, match=r"parameter set 'remus': expected one of "
+                                         r"\['paper', 'prestero-identified', 'prestero2001'\]"):
         as_iosys("remus")
     with pytest.raises(ValueError, match=r"plant parameter 'X_u': found 1.0, expected a negative number"):
         sys.dynamics(0.0, x0, u0, params={"X_u": 1.0})

@@ -43,6 +43,14 @@ from plants.remus import PAPER, PARAMETER_SETS, PRESTERO2001
 REMUS = resolve_suite("realistic").simulation.actuators  # the remus-limits preset
 
 
+def test_every_remus_preset_has_one_rudder_limit():
+    """remus-limits bounds the moment that remus-prestero's 15 deg rudder gives at 1.5 m/s (|N_uudr| u0^2 delta)."""
+    from plants.prestero import PRESTERO
+    prestero = resolve_suite("remus").simulation.actuators
+    assert prestero.tau_r_max == pytest.approx(math.radians(15), abs=1e-4)
+    assert REMUS.tau_r_max == pytest.approx(abs(PRESTERO.N_uudr) * 1.5 ** 2 * prestero.tau_r_max, abs=0.005)
+
+
 # ---------------------------------------------------------------------------
 # actuators
 # ---------------------------------------------------------------------------
@@ -163,6 +171,10 @@ def _reference_loop(ctrl, case, dist, params, settings: SimSettings, duration: f
     N = draw_noise(settings.noise, n + 1, settings.seed, case.id, dist.id)
     R, D, P = case.coefficients()[:, None], dist.coefficients()[:, None], params.coefficients()
     P = np.asarray(P)[:, None]
+    # what the harness tells the law (a law that declares model = "plant" designs on these params)
+    from bench.control import RunContext
+    from plants.remus import REMUS_3DOF
+    ctrl.prepare(RunContext(REMUS_3DOF, (params,), settings, Tc, Tc))
     ctrl.design(R)
     z = ctrl.reset(1)
     x = np.array(case.initial_state, float)[:, None]
@@ -269,7 +281,7 @@ def test_realistic_suite_runs_on_prestero2001_with_controllers_on_paper(tmp_path
     assert cfg["controller"]["model"]["name"] == "paper" and cfg["controller"]["model"]["N_rdot"] == -35.5
     s = cfg["settings"]
     assert (s["control_period"], s["log_rate"], s["dt"]) == (0.05, 20.0, 0.001)
-    assert s["actuators"]["name"] == "remus-limits" and s["actuators"]["tau_r_max"] == 4.83
+    assert s["actuators"]["name"] == "remus-limits" and s["actuators"]["tau_r_max"] == REMUS.tau_r_max
     assert s["actuators"]["tau_u_rate_max"] is None  # inf is logged as no limit
     assert s["noise"]["std_x"] == 0.1
     json.dumps(s, allow_nan=False)  # strict JSON
@@ -622,7 +634,7 @@ def test_saturation_fractions_in_the_metrics_table(tmp_path):
         # logged at the control rate, the time-weighted fraction of the trace is the same number
         fr = saturation_fractions({c: trace[c].to_numpy() for c in trace.columns}, s["actuators"])
         assert (row.sat_frac_u, row.sat_frac_r) == (pytest.approx(fr["sat_frac_u"]), pytest.approx(fr["sat_frac_r"]))
-        assert np.all(np.abs(trace["tau_r"]) <= 4.83)
+        assert np.all(np.abs(trace["tau_r"]) <= REMUS.tau_r_max)
     assert df.set_index(["controller", "case"]).loc[("smc", "circle"), "sat_frac_r"] > 0.5
     # the ideal paper settings: no limit, never saturated
     ideal = simulate(registry.controllers.get("smc")(), registry.cases.get("line"), registry.disturbances.get("none"),

@@ -22,15 +22,15 @@ from bench.scenarios.operation import parse_actuators
 from bench.scenarios.suites import resolve_suite
 from bench.sim.harness import simulate_batch
 from bench.studies.matrix import plan_runs, resolve_model
-from controllers.lqr import LQRController
+from controllers.lqr import LQRPlantController
 from plants.prestero import steady_turn
-from plants.remus import PAPER
+from plants.remus import PARAMETER_SETS
 
 
 def test_the_remus_suite_plans_the_missions_on_the_plant_with_the_paper_model():
     plan = plan_runs(suite="remus")
     assert plan.plant.name == "remus-prestero" and plan.params.name == "sea-tuned"
-    assert plan.model == PAPER  # remus-3dof:paper, the honest mismatch
+    assert plan.model == PARAMETER_SETS["prestero-identified"]  # the identified design model (issue 17)
     assert [c.id for c in plan.cases] == ["figure-eight", "loiter", "survey", "transit"]
     assert [d.id for d in plan.disturbances] == ["current-0.3", "current-varying", "none"]
     assert plan.settings.control_period == 0.05 and plan.settings.actuators.tau_r_max == pytest.approx(
@@ -53,7 +53,7 @@ def test_lqr_designed_on_remus_prestero_holds_the_transit():
     act = parse_actuators("remus-prestero", "test")
     settings = SimSettings(dt=0.002, control_period=0.05, log_rate=20.0, actuators=act)
     case = registry.cases.get("transit")
-    lqr = LQRController()
+    lqr = LQRPlantController()  # lqr-plant: the LQR designed on the plant (issue 17: lqr designs on the model)
     (run,) = simulate_batch(lqr, [case], [registry.disturbances.get("none")], plant.params(), settings, plant=plant)
     assert run.status == "ok"
     e = position_error(run.trace)
@@ -61,7 +61,8 @@ def test_lqr_designed_on_remus_prestero_holds_the_transit():
     assert run.config["controller"]["designed_on"] == {"plant": "remus-prestero", "params": "sea-tuned"}
     trim = run.config["controller"]["designs"][0]["trim"]
     assert trim["tau_u0"] == pytest.approx(1.62 * 1.5**2, rel=1e-6)  # the thrust that holds 1.5 m/s
-    assert LQRController.designs_on_plant and not registry.controllers.get("smc").designs_on_plant
+    assert LQRPlantController.information.model == "plant"
+    assert registry.controllers.get("smc").information.model == "nominal"
 
 
 def test_inputs_figure_draws_the_actuator_limits_and_the_heading(tmp_path):

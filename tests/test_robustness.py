@@ -584,7 +584,7 @@ def test_bench_list_names_everything_a_flag_can_name(capsys):
                           ("sweeps", "example"), ("leaderboards", "leaderboard"), ("suites", "remus"),
                           ("plants", "remus-prestero")):
         assert f"{section}:\n" in out and f"  {name} " in out
-    assert "parameter sets: paper, prestero2001" in out
+    assert "parameter sets: paper, prestero2001, prestero-identified" in out
 
 
 # ---------------------------------------------------------------------------

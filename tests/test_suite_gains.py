@@ -14,6 +14,7 @@ from bench.scenarios.suites import gains_file_path, load_suite, resolve_suite
 from bench.scenarios.tables import data_dir
 from bench.studies.leaderboard import load_leaderboard
 from bench.studies.matrix import plan_runs
+from plants.remus import PARAMETER_SETS
 
 LOS_REMUS = data_dir() / "gains" / "los-remus.toml"
 
@@ -29,25 +30,33 @@ def _suite(tmp_path: Path, gains: str, name: str = "s") -> Path:
     return path
 
 
-def test_the_remus_suite_runs_los_with_its_remus_gains_and_the_others_with_their_defaults():
+def test_the_remus_suite_runs_every_law_with_its_remus_gains_file_and_the_others_with_their_defaults():
     suite = resolve_suite("remus")
-    assert dict(suite.gains) == {"los": "datasets/gains/los-remus.toml"}
+    # every REMUS-scale gains file shipped (datasets/gains/<law>-remus.toml) is named for its law (issue 17: every
+    # law at the strength its field gives it); lqr-remus.toml is the one shipped but not named (docs/remus.md)
+    shipped = {p.name.removesuffix("-remus.toml"): f"datasets/gains/{p.name}"
+               for p in sorted((data_dir() / "gains").glob("*-remus.toml"))}
+    for law, path in shipped.items():
+        assert load_gains(data_dir() / "gains" / Path(path).name)[0] == law  # each file names its own law
+    assert dict(suite.gains) == {law: path for law, path in shipped.items() if law != "lqr"}
     assert suite.gains_files()["los"].resolve() == LOS_REMUS.resolve()
-    plan = plan_runs(suite="remus", controllers=["los", "smc"], cases="transit", disturbances="none")
+    plan = plan_runs(suite="remus", controllers=["los", "lqr"], cases="transit", disturbances="none")
     _, expected = load_gains(LOS_REMUS)
     assert plan.gains == {"los": expected}
-    los, smc = (plan.build(c) for c in plan.controllers)
-    assert los.gains.Delta == 10.0 and los.gains.gamma_h == 0.004  # the file's, not the paper-scale 1 m, 1.0
-    assert smc.gains == type(smc)().gains  # no file: the defaults
-    # the paper suite names no gains: every law keeps its defaults
-    assert resolve_suite("paper").gains == () and plan_runs(all=True, controllers="los", cases="line").gains == {}
+    los, lqr = (plan.build(c) for c in plan.controllers)
+    assert los.gains.Delta == 10.0 and los.gains.gamma_h == 0.004  # the file's, not the paper-scale 1 m, 0.5
+    assert lqr.gains == type(lqr)().gains  # no file named: the defaults
+    # the paper suite names LOS's paper-scale file (its defaults' values); every other law keeps its defaults
+    assert dict(resolve_suite("paper").gains) == {"los": "datasets/gains/los-paper.toml"}
+    _, paper_los = load_gains(data_dir() / "gains" / "los-paper.toml")
+    assert plan_runs(all=True, controllers=["los", "smc"], cases="line").gains == {"los": paper_los}
 
 
 def test_gains_given_to_the_run_replace_the_suites_for_that_law(tmp_path):
     own = tmp_path / "los.toml"
     own.write_text('controller = "los"\n[gains]\nDelta = 7.0\n')
     plan = plan_runs(suite="remus", controllers="los", cases="transit", disturbances="none", gains=own)
-    assert plan.gains == {"los": {"Delta": 7.0}} and plan.build(plan.controllers[0]).gains.gamma_h == 1.0
+    assert plan.gains == {"los": {"Delta": 7.0}} and plan.build(plan.controllers[0]).gains.gamma_h == 0.5  # default
 
 
 def test_an_entry_is_a_gains_id_or_a_path():
@@ -91,14 +100,17 @@ def test_the_leaderboard_runs_each_suite_on_its_own_plant_cases_gains_and_model(
     assert lb.suites == ("paper", "realistic", "remus")
     by = dict(zip(lb.suites, lb.sweeps))
     remus, paper = by["remus"], by["paper"]
-    assert remus.plant_id == "remus-prestero" and remus.params.name == "sea-tuned" and remus.model.name == "paper"
+    assert remus.plant_id == "remus-prestero" and remus.params.name == "sea-tuned"
+    assert remus.model == PARAMETER_SETS["prestero-identified"]  # the suite's identified design model (issue 17)
     assert [c.id for c in remus.cases] == list(resolve_suite("remus").cases)
     assert [d.id for d in remus.disturbances] == list(resolve_suite("remus").disturbances)
     assert {c.id for c in paper.cases} == {"line", "offset-line", "circle"}
     los = remus.variant("los")
     _, expected = load_gains(LOS_REMUS)
     assert dict(los.overrides) == expected and los.build().gains.Delta == 10.0
-    assert paper.variant("los").overrides == ()  # the paper suite: the defaults
+    _, paper_los = load_gains(data_dir() / "gains" / "los-paper.toml")
+    assert dict(paper.variant("los").overrides) == paper_los  # the paper suite: LOS's paper-scale file
+    assert paper.variant("los").build().gains == type(paper.variant("los").build())().gains  # = the defaults
     assert remus.variant("smc@tuned").gains_file == "reports/tune/smc-offset-line.toml"  # a variant keeps its own
     # the plant dispersion is each plant's own: Prestero's quadratic drag, added mass and lift terms
     assert paper.plant.coefficients == ("X_u", "Y_v", "N_r", "X_udot", "Y_vdot", "N_rdot")

@@ -44,6 +44,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tune": ("bench.cli.tune", "tune a controller's gains by minimising a cost"),
     "leaderboard": ("bench.cli.leaderboard", "rank every law per suite and case from a seeded sweep, with 95% intervals"),
     "manoeuvre": ("bench.cli.manoeuvre", "turning circle, zig-zag or pull-out of a plant (figures, a plot)"),
+    "identify": ("bench.cli.identify", "fit the paper's 3-DOF model to manoeuvres of a plant (a design model's "
+                 "parameter set)"),
 }
 
 

@@ -1,6 +1,8 @@
 """``bench list``: everything a flag can name, and the plugins that failed to load.
 
-Controllers (``--controller``), plants with their parameter sets (``--plant``,
+Controllers (``--controller``, each with its information contract,
+``[model=... velocity=... current=... preview=... s]``,
+:class:`bench.control.Information`), plants with their parameter sets (``--plant``,
 ``--params``, ``--model``), cases (``--case``), disturbances
 (``--disturbance``), suites (``--suite``), actuator presets (``--actuators``,
 ``actuators = "..."``), sweeps (``bench sweep ID``) and leaderboards
@@ -29,8 +31,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "`bench run --gains FILE` accepts")
 
 
+def _information(law) -> str:
+    """The law's information contract, compact (:meth:`bench.control.Information.compact`), or why not."""
+    from bench.control import Information
+
+    info = getattr(law, "information", None)
+    return info.compact() if isinstance(info, Information) else f"information: not declared ({info!r})"
+
+
 def _rows(kind: str) -> list[tuple[str, str]]:
-    if kind in ("controllers", "cases", "disturbances"):
+    if kind == "controllers":
+        return [(name, f"{_description(law)} [{_information(law)}]") for name, law in registry.controllers.items()]
+    if kind in ("cases", "disturbances"):
         return getattr(registry, kind).describe()
     if kind == "plants":
         rows = []

@@ -290,15 +290,18 @@ CONSTANT_NOTES = {  # law -> (why it holds, why it does not)
                            "on the circle eq (23) is singular at t = 0"),
     "lqr": ("", "a pure state feedback without integral action (controllers/lqr.py): a constant force is balanced "
                 "by a constant error, about d / K"),
-    "los": ("integral action in both autopilots (surge PI, heading PID) and ALOS's crab estimate absorb a constant "
-            "force and moment", "the integrators have not converged within the run"),
-    "backstepping": ("no integral action, but the high-gain velocity loops (K_phi, k_z) keep the equilibrium shift "
-                     "of the unmodelled constant force small: the error stays near the offset point's ball "
-                     "(|delta_1| / k_e)",
-                     "no integral action: the constant d_1, d_2 enter (B4)-(B7) unmodelled and shift the equilibrium "
-                     "of the error dynamics beyond the offset point's ball"),
-    "nmpc": ("", "the prediction model has no disturbance state (no offset-free estimation from the prediction "
-                 "residual): each plan assumes d = 0, so a constant force leaves a constant error"),
+    "lqr-plant": ("", "lqr designed on the plant it runs on: still no integral action, the same constant error"),
+    "lqi": ("the integrals of the path-frame errors (LQI 1)-(LQI 2) take the constant force and moment",
+            "the integrals have not converged within the run"),
+    "los": ("the integrators of both model-free autopilots (surge PI, heading PID) and ALOS's crab estimate absorb "
+            "a constant force and moment", "the integrators have not converged within the run"),
+    "backstepping": ("with its defaults no integral action (k_i = 0), but the high-gain velocity loops (K_phi, k_z) "
+                     "keep the equilibrium shift of the unmodelled constant force small: the error stays near the "
+                     "offset point's ball (|delta_1| / k_e)",
+                     "no integral action with its defaults (k_i = 0): the constant d_1, d_2 enter (B4)-(B7) "
+                     "unmodelled and shift the equilibrium of the error dynamics beyond the offset point's ball"),
+    "nmpc": ("offset-free: the EKF (E3) estimates the constant input disturbances d_u, d_r and every plan's trim "
+             "(M8) balances them", "the disturbance estimate has not converged within the run"),
 }
 
 

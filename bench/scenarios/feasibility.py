@@ -25,7 +25,7 @@ whatever the duration):
   sqrt(1 + (a_13 r / Y_v)^2)``, then ``tau_u = -X_u u - a_23 v r`` and ``tau_r =
   -N_r r - a_12 u v`` (``u_dot = r_dot = 0``). A trim beyond ``tau_u_max`` or
   ``tau_r_max`` cannot be held by any law. On the paper's circle (1 m, 1 rad/s) it
-  needs about 36 N and 6.7 N m, against the ``remus-limits`` 22 N and 4.83 N m.
+  needs about 36 N and 6.7 N m, against the ``remus-limits`` 22 N and 3.62 N m.
   On any other plant (``plant=``, e.g. ``remus-prestero``) the trim is solved
   numerically from the plant's own kernel (:func:`plant_trim`): at each
   sample (2 Hz) the steady motion ``u' = v' = r' = 0`` with ``r = kappa_s U``

@@ -109,23 +109,42 @@ class Noise:
     std_u: float = _std("m/s", "surge velocity")
     std_v: float = _std("m/s", "sway velocity")
     std_r: float = _std("rad/s", "yaw rate")
+    #: The water track's (the velocity through the water, given only to a law that declares ``velocity =
+    #: "water"``, :class:`bench.control.Information`): None, the default, takes ``std_u``, ``std_v``.
+    std_u_water: float | None = field(default=None, metadata={
+        "unit": "m/s", "check": "nonnegative", "doc": "surge velocity through the water (default std_u)"})
+    std_v_water: float | None = field(default=None, metadata={
+        "unit": "m/s", "check": "nonnegative", "doc": "sway velocity through the water (default std_v)"})
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if value is None and f.name in _WATER_STDS:
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise FieldProblem(f.name, value, f"a non-negative number ({f.metadata['unit']})")
 
     @property
     def is_zero(self) -> bool:
-        return all(getattr(self, f.name) == 0 for f in fields(self))
+        return all(not getattr(self, f.name) for f in fields(self))
 
-    def stds(self) -> np.ndarray:
-        """Shape (6,), in the order of the state ``(x, y, psi, u, v, r)``."""
-        return np.array([getattr(self, f.name) for f in fields(self)], dtype=float)
+    def stds(self, velocity: str = "ground") -> np.ndarray:
+        """Shape (6,), in the order of the state ``(x, y, psi, u, v, r)``; ``velocity="water"``: the water track's
+        standard deviations in the slots of ``u, v`` (``std_u_water``, ``std_v_water``, else ``std_u``, ``std_v``)."""
+        out = [getattr(self, name) for name in _STATE_STDS]
+        if velocity == "water":
+            out[3] = self.std_u if self.std_u_water is None else self.std_u_water
+            out[4] = self.std_v if self.std_v_water is None else self.std_v_water
+        return np.array(out, dtype=float)
 
     def as_dict(self) -> dict[str, float]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """JSON-able; the water track's entries only when set."""
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if not (f.name in _WATER_STDS and getattr(self, f.name) is None)}
+
+
+_STATE_STDS = ("std_x", "std_y", "std_psi", "std_u", "std_v", "std_r")
+_WATER_STDS = ("std_u_water", "std_v_water")
 
 
 # ---------------------------------------------------------------------------

@@ -41,8 +41,8 @@ class Suite:
     ``model`` the controllers' nominal model (different: model mismatch): a
     parameter set of the plant, or ``"PLANT:SET"`` for a set of another plant
     (the suite ``remus`` runs ``remus-prestero`` with laws designed on
-    ``remus-3dof:paper``; a law that declares ``designs_on_plant`` designs on the
-    plant instead, :class:`bench.control.Controller`). ``claims``: ``"all"`` (every
+    ``remus-3dof:paper``; a law that declares ``information.model == "plant"`` designs
+    on the plant instead, :class:`bench.control.Information`). ``claims``: ``"all"`` (every
     claim of :data:`bench.analysis.claims.CLAIMS`) or a list of claim ids that apply
     to the suite's results (possibly empty), checked by
     :func:`bench.analysis.claims.suite_claim_ids`.

@@ -11,7 +11,12 @@ plant of :mod:`plants.base` (its kernel, allocation and force map):
   row ``N[i, k]`` of :mod:`bench.sim.noise`, when the batch has noise); it
   returns the *command* ``c = (tau_u, tau_r)``, which the plant's allocation
   turns into its inputs ``alloc = allocate(c, u_measured)`` (the command itself
-  for a direct plant); both are held until the next sample. The actuator
+  for a direct plant; ``u_measured`` the surge the law measures, through the
+  water for a law that declares ``velocity = "water"`` (:attr:`BatchInput.water`:
+  its measured ``u, v`` are then :func:`bench.sim.noise.water_velocity` of the
+  true state and the current at the sample, before the noise), or the law's
+  ``u_water`` signal when it publishes one, :func:`allocation_surge`); both are
+  held until the next sample. The actuator
   (:mod:`bench.sim.actuators`, state ``a``, zero at ``t = 0``) gives ``a1 =
   actuators_step(a, alloc, dt)``, the inputs *applied* over the first plant step.
   The end-of-run rules are checked on the true state, the command and its
@@ -108,7 +113,7 @@ from bench.scenarios.disturbances import channel_kernel, disturbance_kernel
 from bench.scenarios.operation import IDEAL
 from bench.scenarios.references import reference_kernel
 from bench.sim.actuators import actuator_step, actuators_step
-from bench.sim.noise import measure
+from bench.sim.noise import measure, water_velocity
 from plants.base import STATE_NAMES, Plant
 from plants.remus import REMUS_3DOF
 
@@ -182,6 +187,9 @@ class BatchInput:
     C: np.ndarray | None = None  #: (B, n_ctrl + 2, 2) earth-frame current (m/s) at the control samples; None: none
     hold: int = 1  #: control periods per sample of the law (its ``sample_period / T_c``)
     plant: Plant = REMUS_3DOF  #: the plant's kernels (:mod:`plants.base`)
+    #: The law measures the velocity through the water (``information.velocity == "water"``): its measured
+    #: ``u, v`` are :func:`bench.sim.noise.water_velocity` of the true state and ``C`` at the sample, before noise.
+    water: bool = False
 
     @property
     def B(self) -> int:
@@ -366,6 +374,34 @@ def _allocated(plant: Plant, tau: np.ndarray, u: np.ndarray, P: np.ndarray) -> n
         return np.array(np.broadcast_arrays(*plant.allocate(tau[0], tau[1], u, *P)))
 
 
+def _measured(inp: BatchInput, x: np.ndarray, k: int) -> np.ndarray:
+    """What the law sees at control sample ``k`` (6, B): the true state ``x``, the velocity through the water in
+    the slots of ``u, v`` for a law that measures it (in a current), plus the noise row ``N[:, k]``."""
+    if inp.water and inp.C is not None:
+        u_r, v_r = water_velocity(x[2], x[3], x[4], inp.C[:, k, 0], inp.C[:, k, 1])
+        x = np.array([x[0], x[1], x[2], u_r, v_r, x[5]])
+    return x if inp.N is None else np.array(measure(*x, *inp.N[:, k, :].T))
+
+
+#: The signal a law may publish as its own estimate of its surge speed through the water (m/s): the
+#: allocation divides by it instead of the measured ``u`` (:func:`allocation_surge`).
+SURGE_SIGNAL = "u_water"
+
+
+def surge_signal_index(controller) -> int | None:
+    """Index of :data:`SURGE_SIGNAL` in the law's ``signal_names``, or None when it publishes none."""
+    names = tuple(controller.signal_names)
+    return names.index(SURGE_SIGNAL) if SURGE_SIGNAL in names else None
+
+
+def allocation_surge(controller, co, seen: np.ndarray) -> np.ndarray:
+    """The surge speed (B,) the allocation divides by (m/s): the law's ``u_water`` signal when it publishes one,
+    else the ``u`` it measures (over ground, or through the water for a law that declares ``velocity="water"``)."""
+    if SURGE_SIGNAL in tuple(controller.signal_names):
+        return np.broadcast_to(np.asarray(co.signals[SURGE_SIGNAL], dtype=float), seen[3].shape)
+    return seen[3]
+
+
 def _applied_forces(plant: Plant, x: np.ndarray, a: np.ndarray, P: np.ndarray) -> np.ndarray:
     """``(tau_u, tau_r, tau_v)`` (3, B) that the applied inputs ``a`` exert at the state ``x``."""
     if plant.forces is None:
@@ -435,12 +471,12 @@ def run_numpy(controller, inp: BatchInput) -> BatchOutput:
         ref = np.array(reference_kernel(t, *R))
         sample = k % hold == 0
         if sample:  # the law is sampled; between samples its output is held
-            seen = x if N is None else np.array(measure(*x, *N[:, k, :].T))  # what the controller sees
+            seen = _measured(inp, x, k)  # what the controller sees
             co = _call_law(controller, t, seen, ref, z, active, out, messages, call_times, samples_seen)
             if co is None:
                 active[:] = False
                 break
-            alloc = _allocated(plant, co.tau, seen[3], P)  # the plant's inputs for this command
+            alloc = _allocated(plant, co.tau, allocation_surge(controller, co, seen), P)  # the plant's inputs
         tau = co.tau  # the command
         if AC is None:
             a1 = alloc
@@ -685,7 +721,8 @@ _STAR = re.compile(r", \*(?P<name>[A-Z]+)_ARGS\b")
 
 
 def _render(n_states: int, n_signals: int, n_args: int, n_ref: int = 10, n_p: int = 9,
-            alloc: bool = False, forces: bool = False, current: bool = True, external: bool = False) -> str:
+            alloc: bool = False, forces: bool = False, current: bool = True, external: bool = False,
+            water: bool = False, surge: int | None = None) -> str:
     """The template (:data:`TEMPLATE_PATH`) specialised: a law with ``n_states`` integrator states,
     ``n_signals`` signals and ``n_args`` kernel arguments, ``n_ref`` reference and ``n_p`` plant
     coefficients, on a plant with an allocation (``alloc``: its ``ALLOC`` kernel) and a force map
@@ -693,9 +730,12 @@ def _render(n_states: int, n_signals: int, n_args: int, n_ref: int = 10, n_p: in
     takes the current (``current``) or is the plant's still-water kernel. ``external``: the law is not
     compiled (a ``compute()`` law, :func:`run_hybrid`): its output at each sample is the row ``O[i]``
     (``tau_u, tau_r``, the signals, the singular flag, the measured surge speed), no integrator
-    states, no arguments."""
+    states, no arguments. ``water``: the law measures the velocity through the water (``WATER``, in a current);
+    ``surge``: the index of the law's ``u_water`` signal, which the allocation then divides by instead of the
+    measured ``u`` (an external law's row ``O[i]`` carries the surge already)."""
     if external:
         n_states = n_args = 0
+        water, surge = False, None
     direct = not (alloc or forces)
     n_extra = 0 if direct else 5
     sig0 = N_BASE_COLUMNS + n_extra  # first signal column
@@ -714,7 +754,10 @@ def _render(n_states: int, n_signals: int, n_args: int, n_ref: int = 10, n_p: in
         "OUT_LOAD": [f"zd{j} = _f(o[{2 + j}])" for j in range(n_states)]
         + [f"sg{j} = _f(o[{2 + n_states + j}])" for j in range(n_signals)]
         + [f"sing = bool(o[{2 + n_states + n_signals}])"],
-        "ALLOCATE": [f"al_u, al_r = ALLOC(tu, tr, y3{p_args})"] if alloc else ["al_u = tu; al_r = tr"],
+        "ALLOCATE": [f"al_u, al_r = ALLOC(tu, tr, {'y3' if surge is None else f'sg{surge}'}{p_args})"] if alloc
+        else ["al_u = tu; al_r = tr"],
+        "WATER_MEAS": ["if cur_on:", "    m3, m4 = WATER(x2, x3, x4, C[i, k, 0], C[i, k, 1])", "else:",
+                       "    m3 = x3; m4 = x4"] if water else None,
         "FORCES": [f"fu, fr, fv = FORCES(x3, x4, x5, au1, ar1{p_args})"] if forces else ["fu = au1; fr = ar1; fv = 0.0"],
         "LAST_EXTRA": [f"last[i, {N_BASE_COLUMNS + j}] = {v}" for j, v in enumerate(extra[:n_extra])],
         "TRACE_EXTRA": [f"trace[i, {N_BASE_COLUMNS + j}, n] = {v}" for j, v in enumerate(extra[:n_extra])],
@@ -739,7 +782,9 @@ def _render(n_states: int, n_signals: int, n_args: int, n_ref: int = 10, n_p: in
         + ("# a law outside the loop (its output given at each sample), with " if external else "# one controller kernel (")
         + f"{n_states} integrator states, {n_signals} signals, {n_args} arguments) on a\n"
         f"# plant of {n_p} coefficients (allocation: {alloc}, force map: {forces}, current: {current}), references\n"
-        f"# of {n_ref} coefficients.\n"
+        f"# of {n_ref} coefficients"
+        + ("; the law measures the velocity through the water" if water else "")
+        + (f"; the allocation divides by its signal {surge}" if surge is not None else "") + ".\n"
         "# Do not edit; delete the folder to force a recompilation.\n"
     )
     return header + "\n".join(out) + "\n"
@@ -749,13 +794,16 @@ _LOOPS: dict[tuple, dict[str, Any]] = {}
 
 
 def compiled_loop(controller, n_args: int, plant: Plant = REMUS_3DOF, n_ref: int = 10,
-                  n_p: int | None = None, current: bool = False) -> dict[str, Any]:
+                  n_p: int | None = None, current: bool = False, water: bool = False) -> dict[str, Any]:
     """The compiled loops (``run_serial``, ``run_parallel``) for ``controller``'s kernel on ``plant``.
 
     ``n_ref``, ``n_p``: numbers of reference and plant coefficients (default:
     the paper's references and the plant's default parameter set); ``current``:
     for batches in a current (else the plant's still-water kernel, when it has
-    one). Returns ``{"serial": dispatcher, "parallel": dispatcher, "cached":
+    one); ``water``: the law measures the velocity through the water
+    (:attr:`BatchInput.water`); a law that publishes a ``u_water`` signal has
+    its allocation divide by it (:func:`allocation_surge`). Returns
+    ``{"serial": dispatcher, "parallel": dispatcher, "cached":
     bool, "path": str | None}``. Compilation happens on the first call of a
     dispatcher (and is then loaded from numba's on-disk cache in later
     processes when ``cached``).
@@ -763,7 +811,8 @@ def compiled_loop(controller, n_args: int, plant: Plant = REMUS_3DOF, n_ref: int
     kernel = type(controller).kernel
     kernel = getattr(kernel, "__func__", kernel)  # staticmethod objects on old Pythons
     n_states, n_signals = len(controller.state_names), len(controller.signal_names)
-    return _loops(kernel, n_states, n_signals, n_args, plant, n_ref, n_p, current)
+    return _loops(kernel, n_states, n_signals, n_args, plant, n_ref, n_p, current, bool(water),
+                  surge_signal_index(controller))
 
 
 def compiled_external_loop(n_signals: int, plant: Plant = REMUS_3DOF, n_ref: int = 10, n_p: int | None = None,
@@ -773,7 +822,7 @@ def compiled_external_loop(n_signals: int, plant: Plant = REMUS_3DOF, n_ref: int
 
 
 def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_ref: int, n_p: int | None,
-           current: bool) -> dict[str, Any]:
+           current: bool, water: bool = False, surge: int | None = None) -> dict[str, Any]:
     """Render, write to the cache folder, and compile the loops of :func:`compiled_loop` (``kernel``) or of
     :func:`compiled_external_loop` (``kernel`` None)."""
     import numba
@@ -784,12 +833,14 @@ def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_r
     current = current or plant.still_water is None
     rhs = plant.kernel if current else plant.still_water
     plant_funcs = [f for f in (rhs, plant.allocate, plant.forces) if f is not None]
-    key = (kernel, n_states, n_signals, n_args, n_ref, n_p, current, *plant_funcs)
+    if external:
+        water, surge = False, None  # an external law's measurement and surge are computed in Python
+    key = (kernel, n_states, n_signals, n_args, n_ref, n_p, current, water, surge, *plant_funcs)
     with _LOCK:
         if key in _LOOPS:
             return _LOOPS[key]
         py_kernel = None if external else getattr(kernel, "py_func", kernel)
-        graph = {reference_kernel, channel_kernel, actuators_step, actuator_step, measure}
+        graph = {reference_kernel, channel_kernel, actuators_step, actuator_step, measure, water_velocity}
         if not external:
             graph |= set(_call_graph(py_kernel))
         for f in plant_funcs:
@@ -797,11 +848,12 @@ def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_r
         cacheable = external or isinstance(py_kernel, types.FunctionType)
         src_key = _source_key(list(graph) + [sys.modules[__name__]]) if cacheable else None
         source = _render(n_states, n_signals, n_args, n_ref, n_p, plant.allocate is not None, plant.forces is not None,
-                         current, external)
+                         current, external, water, surge)
         namespace: dict[str, Any] = {
             "np": np, "math": math, "prange": numba.prange,
             "RHS": jit_function(rhs), "REF": jit_function(reference_kernel), "CHAN": jit_function(channel_kernel),
             "ACT": jit_function(actuators_step), "MEAS": jit_function(measure), "_f": _helpers()["_f"],
+            "WATER": jit_function(water_velocity),
         }
         if not external:
             namespace["KERNEL"] = jit_function(kernel)
@@ -814,7 +866,7 @@ def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_r
         if src_key is not None:
             who = "external" if external else f"{py_kernel.__module__}.{py_kernel.__qualname__}"
             ident = "|".join([_ENGINE_VERSION, numba.__version__, np.__version__, sys.version, who, plant.name,
-                              str(key[1:7]), src_key, source])
+                              str(key[1:9]), src_key, source])
             digest = hashlib.sha256(ident.encode()).hexdigest()[:20]
             path = cache_dir() / "engine" / f"loop_{label}_{digest}.py"
             try:
@@ -908,7 +960,8 @@ def run_numba(controller, inp: BatchInput, threads: int | None = None) -> BatchO
     """The compiled loop (``controller`` must define ``kernel``); ``threads`` numba threads (default all)."""
     B = inp.B
     A = _kernel_args(controller, B)
-    loops = compiled_loop(controller, A.shape[0], inp.plant, inp.R.shape[0], inp.P.shape[0], inp.C is not None)
+    loops = compiled_loop(controller, A.shape[0], inp.plant, inp.R.shape[0], inp.P.shape[0], inp.C is not None,
+                          inp.water)
     out = _allocate(inp)
     _dispatch(loops, _loop_args(inp, out, A), B, threads)
     out.error_message = None
@@ -942,7 +995,7 @@ def run_hybrid(controller, inp: BatchInput, threads: int | None = None) -> Batch
     args = _loop_args(inp, out, np.zeros((0, B)), measure_in_loop=False)
     S = np.zeros((B, 10))
     S[:, :6] = inp.X0.T
-    O = np.zeros((B, 4 + ns))  # tau_u, tau_r, the signals, singular, the measured surge speed
+    O = np.zeros((B, 4 + ns))  # tau_u, tau_r, the signals, singular, the surge the allocation divides by
     args[-3:] = [True, S, O]
     z = np.asarray(inp.Z0, dtype=float).copy()
     Ts = hold * Tc
@@ -958,8 +1011,7 @@ def run_hybrid(controller, inp: BatchInput, threads: int | None = None) -> Batch
         if not active.any():
             break
         t = k0 * Tc
-        x = S[:, :6].T
-        seen = x if inp.N is None else np.array(measure(*x, *inp.N[:, k0, :].T))
+        seen = _measured(inp, S[:, :6].T, k0)
         ref = np.array(reference_kernel(t, *inp.R))
         co = _call_law(controller, t, seen, ref, z, active, out, messages, call_times, samples_seen)
         if co is None:
@@ -968,7 +1020,7 @@ def run_hybrid(controller, inp: BatchInput, threads: int | None = None) -> Batch
         for j, name in enumerate(sig_names):
             O[:, 2 + j] = np.broadcast_to(np.asarray(co.signals[name], dtype=float), (B,))
         O[:, 2 + ns] = 0.0 if co.singular is None else np.asarray(co.singular, dtype=bool)
-        O[:, 3 + ns] = seen[3]
+        O[:, 3 + ns] = allocation_surge(controller, co, seen)  # the surge the allocation divides by
         args[-5:-3] = [k0, min(k0 + hold, n_ctrl + 1)]
         _dispatch(loops, args, B, threads)
         z = np.where(out.code == 0, z + Ts * co.z_dot, z)  # forward Euler over the law's period

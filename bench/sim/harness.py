@@ -31,7 +31,21 @@ Realistic operation (``SimSettings.actuators``, ``SimSettings.noise``)
   tau_r_cmd`` = the command, held over the control period. The end-of-run rules
   and the control-grid statistics read the command.
 
-Both are declared in :data:`FEATURES`. With ideal actuators and no noise (the
+* **What the law is given** (its :class:`bench.control.Information`, declared
+  on its class): a law that declares ``velocity = "water"`` measures, in the
+  slots of ``u, v``, the velocity through the water ``(u, v) - R(psi)^T (c_x,
+  c_y)`` at the sample (true heading, the plant's current), with the water
+  track's noise (``[noise]`` ``std_u_water``, ``std_v_water``; the DVL water
+  track); every other law the velocity over ground, as always. The plant's
+  allocation divides by the surge the law measures (through the water for a
+  "water" law), or by the law's ``u_water`` signal when it publishes one (its
+  own estimate, m/s; :func:`bench.sim.engine.allocation_surge`). A law that
+  declares ``current = "known"`` finds the batch's current in
+  ``RunContext.current`` (a :class:`bench.control.KnownCurrent`: the
+  earth-frame current of each element at the control samples, exactly as the
+  plant meets it); every other law gets ``None``.
+
+Actuators and noise are declared in :data:`FEATURES`. With ideal actuators and no noise (the
 defaults, the paper's suite) neither is computed: no noise array, no actuator
 step, the same floating-point operations and traces as a plain ZOH loop.
 
@@ -69,7 +83,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from bench.control import Controller, RunContext
+from bench.control import Controller, Information, KnownCurrent, RunContext
 from bench.errors import InputError
 from bench.scenarios.disturbances import Disturbance
 from bench.scenarios.references import Case, reference_columns
@@ -81,8 +95,8 @@ from bench.sim.noise import draw_noise_batch
 from plants.base import Plant
 from plants.remus import REMUS_3DOF
 
-__all__ = ["ENGINES", "FEATURES", "RunResult", "TRACE_COLUMNS", "TRACE_UNITS", "resolve_engine", "rk4_step",
-           "sample_hold", "simulate", "simulate_batch", "trace_columns", "trace_units"]
+__all__ = ["ENGINES", "FEATURES", "RunResult", "TRACE_COLUMNS", "TRACE_UNITS", "information_of", "resolve_engine",
+           "rk4_step", "sample_hold", "simulate", "simulate_batch", "trace_columns", "trace_units"]
 
 #: Columns every trace has (SI units), before the controller's own signals: ``tau_u, tau_r``
 #: applied to the plant, ``tau_u_cmd, tau_r_cmd`` commanded (equal with ideal actuators).
@@ -104,6 +118,14 @@ def trace_columns(plant: Plant, controller: Controller) -> tuple[str, ...]:
 def trace_units(plant: Plant | None = None) -> dict[str, str]:
     """Units of the base columns and of ``plant``'s extra ones (the law's signals carry their own)."""
     return dict(TRACE_UNITS) | (dict(plant.extra_units) if plant is not None else {})
+
+
+def information_of(controller: Controller) -> Information:
+    """The law's declared :class:`bench.control.Information` (a one-line :class:`InputError` when it is not one)."""
+    info = getattr(controller, "information", None)
+    if not isinstance(info, Information):
+        raise InputError(f"controller '{controller.name}': information {info!r} is not a bench.control.Information")
+    return info
 
 
 def sample_hold(controller: Controller, control_period: float) -> int:
@@ -283,18 +305,9 @@ def simulate_batch(
         x0 = _column([c.initial_state for c in cases])
     else:
         x0 = np.array(initial_states, dtype=float).reshape(6, B)
-    controller.prepare(RunContext(plant, tuple(plist), settings, Tc, hold * Tc))
-    controller.design(R)
-    z0 = np.asarray(controller.reset(B), dtype=float).reshape(len(controller.state_names), B)
-    sig_names = tuple(controller.signal_names)
-    # realistic operation: nothing is computed for ideal actuators and perfect measurement
-    AC = None if settings.actuators.is_ideal else \
-        np.ascontiguousarray(np.repeat(settings.actuators.coefficients()[:, None], B, axis=1))
+    info = information_of(controller)
     if noise_replicates is not None and len(noise_replicates) != B:
         raise ValueError(f"noise_replicates: found {len(noise_replicates)} elements, expected {B}")
-    N = None if settings.noise.is_zero else draw_noise_batch(
-        settings.noise, n_ctrl + 1, settings.seed, [c.id for c in cases], [d.id for d in disturbances],
-        noise_replicates)
     C = None
     if currents is None:  # the disturbances' [current] tables, drawn seeded (bench.sim.currents); None without
         C = current_batch(disturbances, [c.id for c in cases], n_ctrl, Tc, settings.seed, noise_replicates)
@@ -302,11 +315,26 @@ def simulate_batch(
         C = np.ascontiguousarray(np.asarray(currents, dtype=float))
         if C.shape != (B, n_ctrl + 2, 2):
             raise ValueError(f"currents: found shape {C.shape}, expected {(B, n_ctrl + 2, 2)}")
+    # the information contract: the current only to a law that declares it known (a copy: the law cannot
+    # change the plant's water), zeros in still water
+    known = None
+    if info.current == "known":
+        known = KnownCurrent(np.zeros((B, n_ctrl + 2, 2)) if C is None else C.copy(), Tc)
+    controller.prepare(RunContext(plant, tuple(plist), settings, Tc, hold * Tc, known))
+    controller.design(R)
+    z0 = np.asarray(controller.reset(B), dtype=float).reshape(len(controller.state_names), B)
+    sig_names = tuple(controller.signal_names)
+    # realistic operation: nothing is computed for ideal actuators and perfect measurement
+    AC = None if settings.actuators.is_ideal else \
+        np.ascontiguousarray(np.repeat(settings.actuators.coefficients()[:, None], B, axis=1))
+    N = None if not np.any(settings.noise.stds(info.velocity)) else draw_noise_batch(
+        settings.noise, n_ctrl + 1, settings.seed, [c.id for c in cases], [d.id for d in disturbances],
+        noise_replicates, info.velocity)
     inp = BatchInput(R=R, D=D, P=P, X0=x0, Z0=z0, n_ctrl=n_ctrl, Tc=Tc, dt=dt, m=m,
                      log_every=settings.log_every, error_bound=settings.error_bound, duration=duration,
                      n_signals=len(sig_names), keep_trace=keep_trace,
                      metrics=(float(band), float(ss_window)) if metrics else None, AC=AC, N=N, C=C, hold=hold,
-                     plant=plant)
+                     plant=plant, water=info.velocity == "water")
 
     t0 = time.perf_counter()
     out = _run(controller, inp, which, threads, strict=engine == "numba")

@@ -10,7 +10,8 @@ coefficients, ``*P_ARGS``: the plant's coefficients). The result is executed
 in a namespace that provides ``KERNEL`` (the law), ``RHS`` (the plant's
 kernel), ``ALLOC`` and ``FORCES`` (its allocation and force map, for a plant
 that has them), ``REF`` (the reference), ``CHAN`` (a disturbance channel),
-``ACT`` (the actuators), ``MEAS`` (the measurement), ``_f`` (a kernel output
+``ACT`` (the actuators), ``MEAS`` (the measurement), ``WATER`` (the velocity
+through the water, :func:`bench.sim.noise.water_velocity`), ``_f`` (a kernel output
 as a float), ``np``, ``math`` and ``prange``, and ``run_serial`` and
 ``run_parallel`` are compiled with numba. ``*CA_ARGS``, ``*CB_ARGS``,
 ``*CC_ARGS`` are the current and its derivative at the RK4 stages' times for a
@@ -31,10 +32,14 @@ for the command: the command itself, or ``ALLOC``), ``@FORCES@`` (what the
 applied inputs exert, logged as ``tau_u, tau_r``: the inputs themselves, or
 ``FORCES``), ``@LAST_EXTRA@``, ``@TRACE_EXTRA@`` (the plant's extra columns),
 ``@LAST_SIGNALS@``, ``@TRACE_SIGNALS@`` (the law's signals), ``@Z_STEP@``
-(forward Euler of the integrators over the law's sample period ``Ts``).
+(forward Euler of the integrators over the law's sample period ``Ts``),
+``@WATER_MEAS@`` (the velocity the law measures in the slots of ``u, v``,
+``m3, m4``: over ground as written, through the water for a law that declares
+``velocity = "water"``, in a current).
 """
 
-# ruff: noqa: F821  (KERNEL, RHS, ALLOC, FORCES, REF, CHAN, ACT, MEAS, _f, np, math, prange: the engine's namespace)
+# ruff: noqa: F821
+# (KERNEL, RHS, ALLOC, FORCES, REF, CHAN, ACT, MEAS, WATER, _f, np, math, prange: the engine's namespace)
 
 def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_ctrl, Tc, dt, m, log_every,
             error_bound, keep, want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc,
@@ -85,11 +90,12 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
         ref = REF(t, *R_ARGS)
         sample = k % hold == 0
         if sample:  # the law is sampled; between samples its output is held
+            m3 = x3; m4 = x4  # @WATER_MEAS@
             if noise_on:  # the controller sees the measurement
-                y0, y1, y2, y3, y4, y5 = MEAS(x0, x1, x2, x3, x4, x5, NZ[i, k, 0], NZ[i, k, 1], NZ[i, k, 2],
+                y0, y1, y2, y3, y4, y5 = MEAS(x0, x1, x2, m3, m4, x5, NZ[i, k, 0], NZ[i, k, 1], NZ[i, k, 2],
                                               NZ[i, k, 3], NZ[i, k, 4], NZ[i, k, 5])
             else:
-                y0 = x0; y1 = x1; y2 = x2; y3 = x3; y4 = x4; y5 = x5
+                y0 = x0; y1 = x1; y2 = x2; y3 = m3; y4 = m4; y5 = x5
             o = KERNEL(y0, y1, y2, y3, y4, y5, *Z_ARGS, ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6], ref[7], *A_ARGS)  # @KERNEL_CALL@
             tu = _f(o[0])  # the command
             tr = _f(o[1])

@@ -39,7 +39,19 @@ metrics and the logged states use the true state. The controller's integrators
 advance on what it computed from the measurement, and its logged signals are
 what it computed from it. Nothing extra is logged: the measurement of logged
 row ``k`` is the true row plus ``N[i, k]``, reproducible from the logged seed,
-case and disturbance. ``simulate_batch(..., noise_replicates=...)`` adds a
+case and disturbance.
+
+The water track
+---------------
+A law that declares ``velocity = "water"`` (:class:`bench.control.Information`)
+measures the velocity through the water in the slots of ``u, v``: at control
+sample ``k`` it gets ``measure(x, y, psi, u_r, v_r, r, *N[i, k])`` with
+``(u_r, v_r) = water_velocity(psi, u, v, c_x(t_k), c_y(t_k))`` (the true heading
+and the earth-frame current of the plant at ``t_k``), and ``N`` drawn from the
+same standard normals with the water track's standard deviations in the
+columns of ``u, v`` (``[noise]`` keys ``std_u_water``, ``std_v_water``, m/s,
+default ``std_u``, ``std_v``). Every other law gets the velocity over ground
+exactly as before. ``simulate_batch(..., noise_replicates=...)`` adds a
 replicate index to the key (repeated draws of one cell; logged as
 ``config["noise_replicate"]``).
 
@@ -64,6 +76,7 @@ __all__ = [
     "run_seed_sequence",
     "stable_key",
     "standard_draws",
+    "water_velocity",
 ]
 
 #: First spawn key of the noise stream (keeps it apart from other seeded draws).
@@ -99,13 +112,17 @@ def standard_draws(n_samples: int, seed: int, case: str, disturbance: str, repli
 
 
 def draw_noise(noise: Noise, n_samples: int, seed: int, case: str, disturbance: str,
-               replicate: int | None = None) -> np.ndarray:
-    """Noise of one run, shape ``(n_samples, 6)``, columns ``(x, y, psi, u, v, r)`` in SI units."""
-    return standard_draws(n_samples, seed, case, disturbance, replicate) * noise.stds()
+               replicate: int | None = None, velocity: str = "ground") -> np.ndarray:
+    """Noise of one run, shape ``(n_samples, 6)``, columns ``(x, y, psi, u, v, r)`` in SI units.
+
+    ``velocity="water"``: for a law that measures the velocity through the water, the water track's standard
+    deviations in the columns of ``u, v`` (:meth:`Noise.stds`), on the same standard normals.
+    """
+    return standard_draws(n_samples, seed, case, disturbance, replicate) * noise.stds(velocity)
 
 
 def draw_noise_batch(noise: Noise, n_samples: int, seed: int, cases: Sequence[str], disturbances: Sequence[str],
-                     replicates: Sequence[int | None] | None = None) -> np.ndarray:
+                     replicates: Sequence[int | None] | None = None, velocity: str = "ground") -> np.ndarray:
     """Noise of a batch, shape ``(B, n_samples, 6)``, C-contiguous; element ``i`` equals it drawn alone."""
     reps = [None] * len(cases) if replicates is None else list(replicates)
     if not (len(cases) == len(disturbances) == len(reps)):
@@ -113,8 +130,19 @@ def draw_noise_batch(noise: Noise, n_samples: int, seed: int, cases: Sequence[st
                          "elements, expected the same number")
     out = np.empty((len(cases), int(n_samples), 6))
     for i, (c, d, r) in enumerate(zip(cases, disturbances, reps)):
-        out[i] = draw_noise(noise, n_samples, seed, c, d, r)
+        out[i] = draw_noise(noise, n_samples, seed, c, d, r, velocity)
     return out
+
+
+def water_velocity(psi, u, v, c_x, c_y):
+    """The velocity through the water in the body frame, ``(u, v) - R(psi)^T (c_x, c_y)`` (m/s; elementwise).
+
+    ``(u, v)`` the velocity over ground (body frame), ``(c_x, c_y)`` the earth-frame current, ``psi`` the
+    heading (rad): what a DVL's water track measures (before its noise), given to a law that declares
+    ``velocity = "water"`` (:class:`bench.control.Information`) in the slots of ``u, v``.
+    """
+    c, s = np.cos(psi), np.sin(psi)
+    return u - (c * c_x + s * c_y), v - (-s * c_x + c * c_y)
 
 
 def measure(x, y, psi, u, v, r, n_x, n_y, n_psi, n_u, n_v, n_r):

@@ -29,7 +29,10 @@ better; a law that fails everything scores the tube. Beside it: the success
 rate, the steady-state RMS error among the successful runs, the RMS surge
 force and yaw moment ``sqrt(effort / t_end)`` (N, N m), the smoothness
 (mean ``|increment|`` per second of each command) and the law's median
-compute time per sample where it is measured.
+compute time per sample where it is measured. Each law's row names its
+information contract (``information``: what it designs on, the velocity it
+measures, what it knows of the current, its preview;
+:class:`bench.control.Information`), so a table says which entries knew more.
 
 Intervals: 95 % percentile bootstrap (``bootstrap`` resamples, seeded) over
 the case's (disturbance, replicate) cells, the *same* resampled cells for
@@ -55,8 +58,8 @@ from bench import registry
 from bench.errors import ScenarioError
 from bench.scenarios.tables import data_dir, read_toml
 
-__all__ = ["DEFAULT_OUT", "Leaderboard", "leaderboard_markdown", "leaderboard_path", "leaderboard_table",
-           "load_leaderboard", "run_leaderboard", "write_leaderboard"]
+__all__ = ["DEFAULT_OUT", "Leaderboard", "law_information", "leaderboard_markdown", "leaderboard_path",
+           "leaderboard_table", "load_leaderboard", "run_leaderboard", "write_leaderboard"]
 
 DEFAULT_OUT = Path("build/leaderboard")
 _OWN_KEYS = ("suites", "tube", "bootstrap", "reports_file")
@@ -194,12 +197,28 @@ def _mean(v: np.ndarray) -> float:
     return float(np.mean(v)) if len(v) else math.nan
 
 
-def leaderboard_table(runs, tube: float = 1.0, bootstrap: int = 2000, seed: int = 0):
+def law_information(name: str, base: str | None = None) -> str:
+    """The compact information contract (:meth:`bench.control.Information.compact`) of the law ``name``, a
+    registered law or a variant of the registered ``base`` (``smc@tuned``: ``smc``'s); empty when neither is
+    registered."""
+    from bench.control import Information
+
+    for candidate in (name, base, name.split("@", 1)[0]):
+        if candidate and candidate in registry.controllers:
+            info = getattr(registry.controllers.get(candidate), "information", None)
+            return info.compact() if isinstance(info, Information) else ""
+    return ""
+
+
+def leaderboard_table(runs, tube: float = 1.0, bootstrap: int = 2000, seed: int = 0,
+                      information: dict[str, str] | None = None):
     """Per case and law: the score and the figures beside it, each ``(value, lo, hi)``, ranked by score.
 
     ``runs``: a sweep's ``runs.parquet`` as a DataFrame. Returns a DataFrame
-    with ``case, rank, controller`` and for each figure ``<name>``,
-    ``<name>_lo``, ``<name>_hi`` (see the module docstring).
+    with ``case, rank, controller, information`` and for each figure ``<name>``,
+    ``<name>_lo``, ``<name>_hi`` (see the module docstring). ``information``:
+    law name -> its compact information contract; by default each law's
+    (:func:`law_information`).
     """
     import pandas as pd
 
@@ -222,7 +241,9 @@ def leaderboard_table(runs, tube: float = 1.0, bootstrap: int = 2000, seed: int 
                 rms_u = np.where(ok & (t_end > 0), np.sqrt(h["effort_u"].to_numpy(dtype=float) / t_end), np.nan)
                 rms_r = np.where(ok & (t_end > 0), np.sqrt(h["effort_r"].to_numpy(dtype=float) / t_end), np.nan)
             ss_ok = np.where(success, ss, np.nan)
-            row: dict[str, Any] = {"case": case, "controller": ctrl, "runs": n}
+            info = (information or {}).get(ctrl)
+            row: dict[str, Any] = {"case": case, "controller": ctrl,
+                                   "information": law_information(ctrl) if info is None else info, "runs": n}
             figures = {
                 "score": (capped, lambda v: float(np.mean(v))),
                 "success": (success.astype(float), lambda v: float(np.mean(v))),
@@ -330,12 +351,13 @@ def leaderboard_markdown(lb: Leaderboard, tables: dict[str, Any]) -> str:
         for case in case_order(df["case"].unique()):
             sub = df[df["case"] == case].sort_values("rank")
             lines += [f"### `{case}`", "",
-                      "| rank | law | score (m) | success | ss RMS, successful (m) | RMS tau_u (N) | RMS tau_r (N m) "
-                      "| smoothness u (N/s) | smoothness r (N m/s) | compute (ms) |",
-                      "|---|---|---|---|---|---|---|---|---|---|"]
+                      "| rank | law | information | score (m) | success | ss RMS, successful (m) | RMS tau_u (N) "
+                      "| RMS tau_r (N m) | smoothness u (N/s) | smoothness r (N m/s) | compute (ms) |",
+                      "|---|---|---|---|---|---|---|---|---|---|---|"]
             for r in sub.itertuples():
                 ct = "-" if not math.isfinite(r.compute_time) else f"{1e3 * r.compute_time:.3g}"
-                lines.append(f"| {r.rank} | `{r.controller}` | {_fmt(r.score, r.score_lo, r.score_hi)} | "
+                lines.append(f"| {r.rank} | `{r.controller}` | {r.information or '-'} | "
+                             f"{_fmt(r.score, r.score_lo, r.score_hi)} | "
                              f"{_fmt(r.success, r.success_lo, r.success_hi, pct=True)} | "
                              f"{_fmt(r.ss_rms_ok, r.ss_rms_ok_lo, r.ss_rms_ok_hi)} | "
                              f"{_fmt(r.rms_tau_u, r.rms_tau_u_lo, r.rms_tau_u_hi)} | "
@@ -355,7 +377,8 @@ def write_leaderboard(lb: Leaderboard, files: dict[str, Path], reports_dir: Path
     tables = {}
     for suite, spec in zip(lb.suites, lb.sweeps):
         runs = pd.read_parquet(files[suite])
-        tables[suite] = leaderboard_table(runs, lb.tube, lb.bootstrap, spec.seed)
+        info = {c: law_information(c, spec.variant(c).base) for c in spec.controllers}
+        tables[suite] = leaderboard_table(runs, lb.tube, lb.bootstrap, spec.seed, info)
     page = None
     if reports_dir is not None:
         page = Path(reports_dir) / lb.reports_file
