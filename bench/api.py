@@ -13,14 +13,21 @@ Keyword options mirror ``bench run``'s (``duration``, ``dt``,
 to the one planner :func:`bench.studies.matrix.plan_runs`, so validation and
 errors are the command line's: bad input raises a
 :class:`bench.errors.InputError` (or a subclass) carrying the same one-line
-message. Nothing is written: the traces stay in memory.
+message, in the API's words (``keyword 'control_period'`` where the command
+line says ``option '--control-period'``); an unknown keyword is one such line
+naming it and the accepted ones. Nothing is written: the traces stay in memory.
 """
 
 from __future__ import annotations
 
+import difflib
+import inspect
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from bench.errors import InputError
 
 __all__ = ["Run", "load", "run", "run_matrix"]
 
@@ -43,13 +50,57 @@ class Run:
 
     def __repr__(self) -> str:
         return (f"Run({self.controller} x {self.case} x {self.disturbance}: {self.status}, t_end {self.t_end:g} s, "
-                f"{len(self.trace)} rows)")
+                f"{len(self.trace)} {'row' if len(self.trace) == 1 else 'rows'})")
+
+
+#: keywords of :func:`bench.studies.matrix.plan_runs` the API does not take: nothing is written, nothing recorded
+_NOT_API = frozenset({"recordings", "out", "reports_dir"})
+_FLAG = re.compile(r"--([a-z][a-z0-9-]*)(?: ([A-Z]+)\b)?")
+
+
+def _accepted(fixed: tuple[str, ...]) -> list[str]:
+    """The keyword options of the planner, less ``fixed`` (the function's own arguments) and :data:`_NOT_API`."""
+    from bench.studies.matrix import plan_runs
+
+    return [n for n in inspect.signature(plan_runs).parameters if n not in _NOT_API and n not in fixed]
+
+
+def _check_keywords(function: str, options: dict[str, Any], fixed: tuple[str, ...], own: tuple[str, ...]) -> None:
+    """An unknown keyword is one line naming it and the accepted ones (``own``, the function's arguments, and the
+    options), not a bare ``TypeError``."""
+    accepted = _accepted(fixed)
+    for name in options:
+        if name not in accepted:
+            close = difflib.get_close_matches(name, list(own) + accepted, n=1, cutoff=0.6)
+            hint = f"did you mean '{close[0]}'? " if close else ""
+            raise InputError(f"bench.{function}: unknown keyword {name!r}; {hint}expected one of: "
+                             + ", ".join(list(own) + accepted))
+
+
+def _api_message(text: str, accepted: list[str]) -> str:
+    """The planner's message in the API's words: ``option '--control-period'`` becomes ``keyword
+    'control_period'``, a hint ``--max-memory GIB`` becomes ``max_memory=GIB`` (flags the API has no keyword for
+    are left as they are)."""
+    text = re.sub(r"option '--([a-z][a-z0-9-]*)'", lambda m: f"keyword '{m.group(1).replace('-', '_')}'", text)
+
+    def flag(m: re.Match) -> str:
+        name = m.group(1).replace("-", "_")
+        if name not in accepted:
+            return m.group(0)
+        return f"{name}={m.group(2) or '...'}"
+
+    return _FLAG.sub(flag, text)
 
 
 def _simulate(**options: Any):
     from bench.studies.matrix import plan_runs, run_plan
 
-    plan = plan_runs(recordings=False, **options)
+    try:
+        plan = plan_runs(recordings=False, **options)
+    except InputError as exc:  # the same error, in the API's words (its type kept: ScenarioError, LookupError, ...)
+        if exc.args and isinstance(exc.args[0], str):
+            exc.args = (_api_message(exc.args[0], _accepted(())), *exc.args[1:])
+        raise
     results = run_plan(*plan, progress=False, model=plan.model, gains=plan.gains, warnings=plan.warnings,
                        plant=plan.plant)
     if plan.suite is not None:
@@ -77,6 +128,7 @@ def run(controller: Any = "smc", case: Any = None, disturbance: Any = "none", **
 
     from bench.analysis.table import metrics_table
 
+    _check_keywords("run", options, ("controllers", "cases", "disturbances"), ("controller", "case", "disturbance"))
     plan, results = _simulate(controllers=controller, cases=case, disturbances=disturbance, **options)
     r = results[0]
     pair = _pairs(plan, results)[0]
@@ -95,6 +147,8 @@ def run_matrix(controllers: Any = None, cases: Any = None, disturbances: Any = N
     """
     from bench.analysis.table import metrics_table
 
+    _check_keywords("run_matrix", options, ("controllers", "cases", "disturbances", "suite"),
+                    ("controllers", "cases", "disturbances", "suite"))
     plan, results = _simulate(controllers=controllers, cases=cases, disturbances=disturbances, suite=suite,
                               **options)
     return metrics_table(_pairs(plan, results))

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["FieldProblem", "InputError", "ScenarioError", "input_errors"]
+__all__ = ["FieldProblem", "InputError", "ScenarioError", "counted", "input_errors"]
 
 
 class InputError(ValueError):
@@ -36,6 +36,11 @@ class FieldProblem(ScenarioError):
     def __init__(self, name: str, value: Any, expected: str):
         self.name, self.value, self.expected = name, value, expected
         super().__init__(f"field '{name}': found {value!r}, expected {expected}")
+
+
+def counted(n: int, noun: str) -> str:
+    """A count with its noun in the number the count needs, for messages and pages: ``1 run``, ``2 runs``."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def input_errors() -> tuple[type[BaseException], ...]:

@@ -54,6 +54,7 @@ __all__ = [
     "PluginLoadError",
     "Registry",
     "UnknownNameError",
+    "broken_plugins",
     "cases",
     "controllers",
     "disturbances",
@@ -269,6 +270,12 @@ cases: Registry[Any] = Registry("case", "auv_bench.cases", name_attr="id")
 disturbances: Registry[Any] = Registry("disturbance", "auv_bench.disturbances", name_attr="id")
 
 _BY_KIND = {"controller": controllers, "plant": plants, "case": cases, "disturbance": disturbances}
+
+
+def broken_plugins() -> list[BrokenPlugin]:
+    """The entry points of every kind that failed to load (loads the plugins): what a run over every registered
+    law, case and disturbance leaves out, said on stderr and in the results' manifest and page."""
+    return [b for reg in (controllers, plants, cases, disturbances) for b in reg.broken]
 
 
 def registry_for(kind: str) -> Registry[Any]:

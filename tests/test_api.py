@@ -91,7 +91,8 @@ def test_api_errors_are_the_cli_errors(capsys):
             bench.run("smc", "line", **kw)
         assert main(["run", "--case", "line", *argv]) == 2
         err = capsys.readouterr().err.strip()
-        assert err == f"bench: error: {info.value}", (kw, err)
+        api = str(info.value).replace(f"keyword '{next(iter(kw))}'", f"option '{argv[0]}'")  # the API's words
+        assert err == f"bench: error: {api}" and "option '--" not in str(info.value), (kw, err)
         assert len(err.splitlines()) == 1
     with pytest.raises(InputError, match="unknown controller 'smx'; did you mean 'smc'"):
         bench.run("smx", "line")

@@ -146,7 +146,7 @@ def test_manoeuvres_show_the_instability_and_the_steady_turn():
     assert tc.figures["tactical_diameter"] > 2 * tc.figures["steady_radius"] * 0.9
     po = pull_out("remus-prestero", 15.0)
     u0, v0, r0 = steady_turn(3.86, 0.0, guess=(1.5, 0.04, -0.1))  # the zero-rudder turn it settles into
-    assert abs(po.figures["residual_turn_rate"] - math.degrees(r0)) < 0.05 and abs(r0) > math.radians(3)
+    assert abs(po.figures["residual_turn_rate"] - abs(math.degrees(r0))) < 0.05 and abs(r0) > math.radians(3)
     stable = pull_out("remus-3dof", 15.0)  # the paper's model is directionally stable
     assert abs(stable.figures["residual_turn_rate"]) < 0.01
     zz = zigzag("remus-prestero", 10.0)

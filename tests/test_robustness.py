@@ -90,9 +90,9 @@ def test_another_configuration_is_refused_naming_the_difference_unless_clean(tmp
     assert run("--case", "line", "--out", str(out), *QUICK) == 0
     capsys.readouterr()
     before = snapshot(out)
-    for argv, says in ((["--duration", "2"], "settings.duration is 2.0, its 1 runs have 1.0"),
+    for argv, says in ((["--duration", "2"], "settings.duration is 2.0, its 1 run has 1.0"),
                        (["--duration", "1", "--params", "prestero2001"],
-                        "plant.name is 'prestero2001', its 1 runs have 'paper'"),  # the set's name, not a coefficient
+                        "plant.name is 'prestero2001', its 1 run has 'paper'"),  # the set's name, not a coefficient
                        (["--duration", "1", "--suite", "paper", "--controller", "smc"], "suite is 'paper'"),
                        (["--duration", "1", "--log-rate", "50"], "settings.log_rate is 50.0"),
                        (["--duration", "1", "--actuators", "remus-limits"], "settings.actuators")):
@@ -117,10 +117,10 @@ def test_a_refusal_names_the_telling_difference_first(tmp_path, capsys):
     assert run("--case", "line", "--out", str(out), "--no-recordings", "-q") == 0
     capsys.readouterr()
     assert run("--case", "line", "--out", str(out), "--duration", "2", "--no-recordings", "-q") == 2
-    assert "this run's settings.duration is 2.0, its 1 runs have the case's own (30.0 s);" in one_line_error(capsys)
+    assert "this run's settings.duration is 2.0, its 1 run has the case's own (30.0 s);" in one_line_error(capsys)
     assert run("--suite", "realistic", "--controller", "smc", "--case", "line", "--disturbance", "none", "--out",
                str(out), "--no-recordings", "--no-report", "-q") == 2
-    assert "this run's suite is 'realistic', its 1 runs have no suite;" in one_line_error(capsys)
+    assert "this run's suite is 'realistic', its 1 run has no suite;" in one_line_error(capsys)
 
 
 def test_clean_swaps_atomically_and_a_killed_swap_is_undone(tmp_path):
@@ -182,9 +182,9 @@ def test_traces_of_controllers_not_installed_are_listed(tmp_path, capsys):
         registry.controllers.unregister("gone-law")
     capsys.readouterr()
     assert main(["check", str(out)]) in (0, 1)
-    assert "gone-law (1 runs)" in capsys.readouterr().err
+    assert "gone-law (1 run)" in capsys.readouterr().err
     assert main(["report", str(out), "--reports-dir", str(tmp_path / "rep")]) == 0
-    assert "controllers not installed here: gone-law (1 runs)" in capsys.readouterr().err
+    assert "controllers not installed here: gone-law (1 run)" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------------------

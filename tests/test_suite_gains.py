@@ -111,7 +111,8 @@ def test_the_leaderboard_runs_each_suite_on_its_own_plant_cases_gains_and_model(
     _, paper_los = load_gains(data_dir() / "gains" / "los-paper.toml")
     assert dict(paper.variant("los").overrides) == paper_los  # the paper suite: LOS's paper-scale file
     assert paper.variant("los").build().gains == type(paper.variant("los").build())().gains  # = the defaults
-    assert remus.variant("smc@tuned").gains_file == "reports/tune/smc-offset-line.toml"  # a variant keeps its own
+    # a variant keeps its own file
+    assert remus.variant("smc@tuned").gains_file == "datasets/gains/smc-tuned-offset-line.toml"
     # the plant dispersion is each plant's own: Prestero's quadratic drag, added mass and lift terms
     assert paper.plant.coefficients == ("X_u", "Y_v", "N_r", "X_udot", "Y_vdot", "N_rdot")
     assert remus.plant.coefficients == ("X_uu", "Y_vv", "N_rr", "X_udot", "Y_vdot", "N_rdot", "Y_uv", "N_uv",

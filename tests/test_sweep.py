@@ -158,8 +158,11 @@ def test_dask_equals_local(small, tmp_path, reference):
     distributed = pytest.importorskip("distributed")
     spec = sw.load_sweep(small)
     # two workers (threads of this process) behind a real scheduler on the loopback interface
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp://",
-                                  host="127.0.0.1", dashboard_address=None) as cluster:
+    import dask
+
+    with dask.config.set({"temporary-directory": str(tmp_path)}), \
+            distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp://",
+                                     host="127.0.0.1", dashboard_address=None) as cluster:  # no /tmp/dask-scratch-space
         manifest = sw.run_sweep(spec, tmp_path / "dask", executor="dask", scheduler=cluster.scheduler_address,
                                 progress=False, log=lambda *_: None)
     assert manifest["executor"] == "dask" and manifest["computed_runs"] == 24

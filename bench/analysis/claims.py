@@ -4,12 +4,14 @@ The claims live in one data-like table, :data:`CLAIMS`, each with the
 sentence of the paper it checks, the runs it covers, what is measured, the
 threshold and why that threshold. A claim covering several runs is judged on
 the worst of them (the largest value for ``<=``, the smallest for ``>=``, the
-farthest from the interval for ``within``); a covered run that is missing or
-did not finish (status other than ``ok``) fails the claim, except where the
-claim is that the law fails.
+farthest from the interval for ``within``); a covered run that did not finish
+(status other than ``ok``) fails the claim, except where the claim is that the
+law fails. A claim with a covered run missing from the folder is *not judged*
+(:attr:`ClaimResult.missing` names the runs): it neither holds nor fails.
 
 ``bench check`` (:mod:`bench.cli.check`) judges a results folder and exits
-with status 0 only if every claim holds.
+with status 0 only if every claim holds (1 when one fails, 3 when runs are
+missing).
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ import numpy as np
 from bench.analysis.metrics import first_time_within, position_error
 from bench.errors import ScenarioError
 
-__all__ = ["CLAIMS", "Claim", "ClaimResult", "applicable_claims", "format_claims", "judge_claims", "suite_claim_ids"]
+__all__ = ["CLAIMS", "Claim", "ClaimResult", "applicable_claims", "format_claims", "judge_claims", "missing_runs",
+           "suite_claim_ids"]
 
 DISTURBANCES = ("none", "constant", "sinusoidal", "pulse")
 SS_WINDOW = 10.0  # s: steady state is the last 10 s of a run
@@ -136,6 +139,12 @@ class ClaimResult:
     value: float
     passed: bool
     note: str = ""
+    missing: tuple[str, ...] = ()  #: covered runs the folder lacks: the claim is not judged (neither holds nor fails)
+
+    @property
+    def judged(self) -> bool:
+        """Every run the claim covers is there (it holds or fails on them)."""
+        return not self.missing
 
     def threshold_text(self) -> str:
         c = self.claim
@@ -177,7 +186,8 @@ def judge_claims(loaded, claims: tuple[Claim, ...] | None = None) -> list[ClaimR
         labels = [f"{claim.controller}/{c}/{d}" for _, c, d in keys]
         missing = [lab for k, lab in zip(keys, labels) if k not in runs]
         if missing:
-            out.append(ClaimResult(claim, labels, math.nan, False, f"{len(missing)} of {len(labels)} runs missing, e.g. {missing[0]}"))
+            out.append(ClaimResult(claim, labels, math.nan, False, f"{len(missing)} of {len(labels)} runs missing, "
+                                   f"e.g. {missing[0]}", tuple(missing)))
             continue
         values, notes = [], []
         for key, label in zip(keys, labels):
@@ -195,6 +205,11 @@ def judge_claims(loaded, claims: tuple[Claim, ...] | None = None) -> list[ClaimR
     return out
 
 
+def missing_runs(results: list[ClaimResult]) -> list[str]:
+    """The runs (``controller/case/disturbance``) the claims cover and the folder lacks, each once, in claim order."""
+    return list(dict.fromkeys(lab for r in results for lab in r.missing))
+
+
 def _runs_text(r: ClaimResult) -> str:
     c = r.claim
     return f"{c.controller} x {'/'.join(c.cases)} x {'/'.join(c.disturbances)} ({len(r.runs)})"
@@ -202,8 +217,9 @@ def _runs_text(r: ClaimResult) -> str:
 
 def format_claims(results: list[ClaimResult], markdown: bool = False) -> str:
     header = ("claim", "runs", "measured", "threshold", "result")
-    rows = [(r.claim.id, _runs_text(r), f"{r.value:.4g} {r.claim.unit}", r.threshold_text(),
-             ("pass" if r.passed else "FAIL") + (f" ({r.note})" if r.note else "")) for r in results]
+    rows = [(r.claim.id, _runs_text(r), f"{r.value:.4g} {r.claim.unit}" if r.judged else "-", r.threshold_text(),
+             ("pass" if r.passed else "FAIL" if r.judged else "not judged") + (f" ({r.note})" if r.note else ""))
+            for r in results]
     if markdown:
         lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         lines += ["| " + " | ".join(row) + " |" for row in rows]

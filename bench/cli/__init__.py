@@ -21,6 +21,7 @@ leaves the collector alone.
 from __future__ import annotations
 
 import argparse
+import errno
 import gc
 import importlib
 import os
@@ -91,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     entry = argv is None  # the `bench` command itself, not a call from Python
     if entry:
         gc.set_threshold(*GC_THRESHOLDS)
+        _on_interrupt()
+        _one_line_warnings()
     try:
         # not list(): importing the subcommand module bench.cli.list binds the name `list` in this package
         code = _main(sys.argv[1:] if entry else [*argv])
@@ -102,9 +105,37 @@ def main(argv: list[str] | None = None) -> int:
             raise
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141  # 128 + SIGPIPE, as a shell reports a command killed by it
+    except KeyboardInterrupt as exc:  # Ctrl-C: one line (what the folder holds, when the command knows), no traceback
+        if not entry:
+            raise
+        print(f"bench: interrupted{f'; {exc}' if str(exc) else ''}", file=sys.stderr)
+        return 130  # 128 + SIGINT
     finally:
         if entry:  # the process ends next: its objects need no collection on the way out
             gc.freeze()
+
+
+def _one_line_warnings() -> None:
+    """A library warning (numba's fall-back to the numpy engine) as one line, ``bench: warning: ...``, not in
+    Python's format (file, line number, category and the source line)."""
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"bench: warning: {message}", file=file or sys.stderr)
+
+    warnings.showwarning = show
+
+
+def _on_interrupt() -> None:
+    """Ctrl-C raises KeyboardInterrupt once; a second one does not interrupt the clean-up on the way out."""
+    import signal
+
+    def handler(signum, frame):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        raise KeyboardInterrupt
+
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not where Ctrl-C is ignored (`nohup`, `&`)
+        signal.signal(signal.SIGINT, handler)
 
 
 def _main(argv: list[str]) -> int:
@@ -123,6 +154,16 @@ def _main(argv: list[str]) -> int:
     except input_errors() as exc:
         print(f"bench: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a folder that turned read-only or full while written: one line, not a traceback
+        if exc.errno not in _WRITE_ERRNOS or not exc.filename:
+            raise
+        print(f"bench: error: cannot write {one_line(str(exc.filename))}: {exc.strerror}", file=sys.stderr)
+        return 2
+
+
+#: errors of a write the writability check before a run (bench.logs.folder.check_writable) could not foresee
+_WRITE_ERRNOS = frozenset(getattr(errno, n) for n in ("EROFS", "EACCES", "EPERM", "ENOSPC", "EDQUOT")
+                          if hasattr(errno, n))
 
 
 if __name__ == "__main__":  # pragma: no cover

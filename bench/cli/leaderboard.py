@@ -33,7 +33,10 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"option '--{opt}': found {value!r}, expected a positive integer")
     if args.replicates:
         lb = replace(lb, sweeps=tuple(replace(s, replicates=args.replicates) for s in lb.sweeps))
-    files = run_leaderboard(lb, args.out, workers=args.workers, progress=not args.quiet)
+    try:
+        files = run_leaderboard(lb, args.out, workers=args.workers, progress=not args.quiet)
+    except KeyboardInterrupt:  # bench.cli.main prints it on one line
+        raise KeyboardInterrupt(f"the finished chunks in {args.out} are kept; the same command resumes") from None
     page, tables = write_leaderboard(lb, files, args.reports_dir)
     for suite, df in tables.items():
         for case in df["case"].unique():

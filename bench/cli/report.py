@@ -1,4 +1,8 @@
-"""``bench report [DIR] [--reports-dir PATH]``: regenerate the report (tables, figures, page) from a results folder."""
+"""``bench report [DIR] [--reports-dir PATH]``: regenerate the report (tables, figures, page) from a results folder.
+
+The report goes beside the results (``DIR/reports``) unless ``--reports-dir`` says otherwise; only
+``bench report`` without DIR (the paper suite's folder) rewrites the committed ``reports/``.
+"""
 
 from __future__ import annotations
 
@@ -12,8 +16,9 @@ from bench import registry
 from bench.errors import InputError
 from bench.logs.results import load_runs
 from bench.report.build import write_report
+from bench.errors import counted
 
-__all__ = ["add_arguments", "folder_runs", "run"]
+__all__ = ["add_arguments", "folder_runs", "report_dirs", "run"]
 
 
 def folder_runs(out: Path) -> tuple[list[tuple[Any, dict]], list[str]]:
@@ -38,19 +43,39 @@ def folder_runs(out: Path) -> tuple[list[tuple[Any, dict]], list[str]]:
     installed = set(registry.controllers.names())
     gone = {c: n for c, n in sorted(counts.items()) if c not in installed}
     if gone:
-        print(f"note: {sum(gone.values())} runs in {out} are of controllers not installed here: "
-              + ", ".join(f"{c} ({n} runs)" for c, n in gone.items()) + "; they are read as stored", file=sys.stderr)
+        print(f"note: {counted(sum(gone.values()), 'run')} in {out} are of controllers not installed here: "
+              + ", ".join(f"{c} ({counted(n, 'run')})" for c, n in gone.items()) + "; they are read as stored", file=sys.stderr)
     return runs, problems
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("dir", nargs="?", type=Path, default=Path("datasets/runs"), help="results folder")
-    p.add_argument("--reports-dir", type=Path, default=Path("reports"), metavar="PATH",
-                   help="where the report goes (default reports/)")
+    p.add_argument("dir", nargs="?", type=Path, default=None,
+                   help="results folder (default the paper suite's, datasets/runs)")
+    p.add_argument("--reports-dir", type=Path, default=None, metavar="PATH",
+                   help="where the report goes (default DIR/reports, beside the results; without DIR the paper "
+                   "suite's reports/ in the source checkout)")
+
+
+def report_dirs(folder: Path | None, reports_dir: Path | None) -> tuple[Path, Path]:
+    """The results folder and the reports folder of ``bench report [DIR] [--reports-dir PATH]``.
+
+    Without DIR the paper suite's pair (``datasets/runs`` and, in the source checkout, ``reports/``:
+    :func:`bench.studies.matrix.default_reports_dir`); with DIR its report goes beside it (``DIR/reports``).
+    """
+    from bench.scenarios.suites import resolve_suite
+    from bench.studies.matrix import default_reports_dir
+
+    suite = resolve_suite("paper") if folder is None else None
+    folder = Path(suite.out) if suite is not None else folder
+    return folder, (reports_dir if reports_dir is not None else default_reports_dir(folder, suite))
 
 
 def run(args: argparse.Namespace) -> int:
+    from bench.logs.folder import check_writable
+
+    args.dir, args.reports_dir = report_dirs(args.dir, args.reports_dir)
     runs, _ = folder_runs(args.dir)
+    check_writable(args.reports_dir, "option '--reports-dir'")
     if not runs:
         raise InputError(f"argument 'dir': no readable run in '{args.dir}'; nothing to report")
     t0 = time.perf_counter()

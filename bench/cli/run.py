@@ -49,7 +49,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-recordings", action="store_true", help="skip MCAP and .rrd logs (Parquet traces only)")
     p.add_argument("--no-report", action="store_true", help="skip tables and figures (with --all or --suite)")
     p.add_argument("--reports-dir", type=Path, default=None, metavar="PATH",
-                   help="where the report goes (default the suite's, else reports/)")
+                   help="where the report goes (default DIR/reports, beside the results; without --out the "
+                   "suite's own, e.g. reports/, in the source checkout)")
     p.add_argument("--max-memory", type=float, metavar="GIB", default=None,
                    help=f"refuse a run estimated to hold more (GiB; default {DEFAULT_MAX_MEMORY / GIB:g})")
     p.add_argument("--max-steps", type=float, metavar="N", default=None,

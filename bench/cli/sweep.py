@@ -7,6 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from bench.errors import InputError
+from bench.logs.folder import check_writable
 from bench.studies.sweep import DEFAULT_OUT, check_sweep_budget, load_sweep, run_sweep, write_summary
 
 __all__ = ["add_arguments", "run"]
@@ -53,8 +54,14 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("option '--scheduler': only with --executor dask")
     check_sweep_budget(spec, args.workers, args.keep_traces, args.max_memory, args.max_steps)
     out = args.out or DEFAULT_OUT / spec.id
-    manifest = run_sweep(spec, out, executor=args.executor, scheduler=args.scheduler, workers=args.workers,
-                         keep_traces=args.keep_traces, engine=args.engine, progress=not args.quiet)
+    check_writable(out, "option '--out'")  # before anything runs
+    if not args.no_report:
+        check_writable(args.reports_dir, "option '--reports-dir'")
+    try:
+        manifest = run_sweep(spec, out, executor=args.executor, scheduler=args.scheduler, workers=args.workers,
+                             keep_traces=args.keep_traces, engine=args.engine, progress=not args.quiet)
+    except KeyboardInterrupt:
+        raise KeyboardInterrupt(f"the finished chunks in {out} are kept; the same command resumes") from None
     csv, md = write_summary(spec, out, None if args.no_report else args.reports_dir)
     rate = manifest["computed_runs"] / manifest["wall_time"] if manifest["wall_time"] > 0 else float("nan")
     print(f"{manifest['runs']} runs ({manifest['computed_runs']} computed, {manifest['resumed_runs']} resumed) "

@@ -20,11 +20,18 @@ This module holds the mechanics a ``bench run`` goes through
   runs already in the folder, or that runs a law with other gains, a case or a
   disturbance id with another definition, is refused with one line naming the
   first difference, unless ``--clean``;
-* **--clean** writes the new folder beside the old one
-  (``<parent>/.<name>.new-<pid>``) and swaps the two in one atomic
-  ``renameat2(RENAME_EXCHANGE)`` at the end (two renames where the kernel lacks
-  it, undone by the next run if killed between them), then deletes the old
-  one: a killed run leaves the old folder or the new one, never a mix.
+* **staging**: every run writes a new folder beside the old one
+  (``<parent>/.<name>.new-<pid>``; a merge starts it as a hard-linked copy of
+  the old folder, which every file written then replaces, each write being
+  atomic, so the old folder's files are never touched) and swaps the two in one
+  atomic ``renameat2(RENAME_EXCHANGE)`` at the end (a rename when there was no
+  folder; two renames where the kernel lacks the exchange, undone by the next
+  run if killed between them), then deletes the old one: a killed or
+  interrupted run leaves the old folder (nothing, for a first run) or the new
+  one, never a mix. ``--clean`` starts the new folder empty. A folder that is a
+  symbolic link is written in place (no staging);
+* **writability** (:func:`check_writable`, called before anything runs): a
+  folder that cannot be created or written is one line, exit 2.
 
 Reading a folder back never stops at a bad file: :func:`scan` and
 :func:`read_runs` report an unreadable trace as one line naming the file, and
@@ -40,6 +47,7 @@ import json
 import math
 import os
 import shutil
+import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,9 +56,10 @@ from typing import Any
 from bench.errors import InputError
 from bench.logs.manifest import MANIFEST_NAME
 from bench.logs.traces import META_KEY, TRACE_NAME, read_trace
+from bench.errors import counted
 
-__all__ = ["FIRST_KEYS", "FolderBusyError", "ResultsFolder", "StoredRun", "check_coherent", "first_difference", "read_runs",
-           "remove_stale_temporaries", "run_setup", "scan"]
+__all__ = ["FIRST_KEYS", "FolderBusyError", "ResultsFolder", "StoredRun", "check_coherent", "check_writable",
+           "first_difference", "read_runs", "remove_stale_temporaries", "run_setup", "scan"]
 
 RunKey = tuple[str, str, str]
 
@@ -120,6 +129,47 @@ def read_runs(paths: Iterable[Path], problems: list[str] | None = None) -> list[
             continue
         out.append((frame, meta))
     return out
+
+
+def check_writable(path: str | Path, what: str) -> None:
+    """Refuse (one-line :class:`InputError`) a folder that cannot be created or written.
+
+    ``path`` exists: it and its parent (where a run stages the new folder) must be folders this process may
+    write (``os.access``); else its nearest existing ancestor must be one (``mkdir`` creates the rest).
+    ``what`` names the option (``option '--out'``); a folder made and removed at once in each confirms it
+    (``os.access`` says yes to root on any file system that is not read-only). Checked before a run simulates
+    anything, so a read-only results folder (EROFS, EACCES) or one below a file is refused at once, not after
+    the simulation.
+    """
+    p = Path(path)
+    if p.exists():
+        if not p.is_dir():
+            raise InputError(f"{what}: found '{p}', expected a folder (it is a file)")
+        check = [p, p.absolute().parent]
+    else:
+        probe = p.absolute().parent
+        while not probe.exists() and probe != probe.parent:
+            probe = probe.parent
+        if not probe.is_dir():
+            raise InputError(f"{what}: found '{p}', expected a folder that can be created ('{probe}' is a file)")
+        check = [probe]
+    for d in check:
+        problem = None if os.access(d, os.W_OK | os.X_OK) else "permission denied"
+        if problem is None:  # access() says yes (always, for root): a folder made and removed at once says for sure
+            try:
+                os.rmdir(tempfile.mkdtemp(prefix=".bench-probe-", dir=d))
+            except OSError as exc:
+                problem = exc.strerror or type(exc).__name__
+        if problem is not None:
+            ro = "read-only file system" if _read_only(d) else problem
+            raise InputError(f"{what}: found '{p}', expected a folder that can be written ('{d}': {ro})")
+
+
+def _read_only(path: Path) -> bool:
+    try:
+        return bool(os.statvfs(path).f_flag & os.ST_RDONLY)
+    except OSError:
+        return False
 
 
 def remove_stale_temporaries(out: Path) -> list[Path]:
@@ -205,7 +255,8 @@ def check_coherent(out: Path, stored: Mapping[RunKey, StoredRun], planned: Itera
     existing = [r for r in stored.values() if r.summary is not None]
     if not existing:
         return
-    hint = f"; use --clean to replace the folder's runs, or another --out"
+    planned = list(planned)
+    hint = f"; use another --out, or --clean to replace (delete) its {counted(len(existing), 'run')}"
     base = existing[0]
     base_setup = run_setup(base.summary["config"])
     for r in existing[1:]:  # the folder itself must be one thing before anything is added to it
@@ -224,8 +275,9 @@ def check_coherent(out: Path, stored: Mapping[RunKey, StoredRun], planned: Itera
     for cfg in planned:
         d = first_difference(base_setup, run_setup(cfg))
         if d is not None:
-            raise InputError(f"results folder {out}: this run's {d[0]} is {_shown(d[0], d[2], cfg)}, its {n} runs "
-                             f"have {_shown(d[0], d[1], base.summary['config'])}{hint}")
+            more = _suite_hint(out, d, planned) if d[0] == "suite" else hint
+            raise InputError(f"results folder {out}: this run's {d[0]} is {_shown(d[0], d[2], cfg)}, its {counted(n, 'run')} "
+                             f"{'has' if n == 1 else 'have'} {_shown(d[0], d[1], base.summary['config'])}{more}")
         ident = {"controller": (cfg["controller"]["name"], _jsonable(cfg["controller"].get("gains")), "gains"),
                  "case": (cfg["case"]["id"], _jsonable(cfg["case"]), "definition"),
                  "disturbance": (cfg["disturbance"]["id"], _jsonable(cfg["disturbance"]), "definition")}
@@ -237,8 +289,20 @@ def check_coherent(out: Path, stored: Mapping[RunKey, StoredRun], planned: Itera
                                      f"({d[0]}: {d[2]!r}, in the folder {d[1]!r}){hint}")
 
 
+def _suite_hint(out: Path, d: tuple[str, Any, Any], planned: list[Mapping[str, Any]]) -> str:
+    """The command that adds cells run without the folder's suite to it (``--suite ID``), not ``--clean``."""
+    folder_suite, run_suite = d[1], d[2]
+    if folder_suite is None or run_suite is not None:  # a suite's cells into single cells' folder
+        return "; use another --out (--clean would replace (delete) the folder's runs)"
+    names = {k: list(dict.fromkeys(str(c[k].get("name" if k == "controller" else "id")) for c in planned))
+             for k in ("controller", "case", "disturbance")}
+    flags = " ".join(f"--{k} {v}" for k, vs in names.items() for v in vs)
+    return (f"; add --suite {folder_suite} to run the cells into it (`bench run --suite {folder_suite} {flags} "
+            f"--out {out}`; --clean would delete the folder's runs)")
+
+
 # ---------------------------------------------------------------------------
-# the folder during a run: lock, stale files, --clean
+# the folder during a run: lock, stale files, staging
 # ---------------------------------------------------------------------------
 _RENAME_EXCHANGE = 2
 
@@ -265,10 +329,11 @@ class ResultsFolder:
     """The results folder ``out`` while a ``bench run`` writes it (see the module docstring).
 
     ``with ResultsFolder(out, clean) as folder:`` takes the lock, removes stale
-    files, and (``clean``) prepares the staging folder; :attr:`write_dir` is
-    where the run writes; :meth:`commit` puts a ``--clean`` folder in place.
-    Leaving the block releases the lock; on an exception the staging folder
-    and any folder the run created are removed (nothing written on error).
+    files, and prepares the staging folder (empty with ``clean``, else a
+    hard-linked copy of ``out``); :attr:`write_dir` is where the run writes;
+    :meth:`commit` puts the new folder in place. Leaving the block releases the
+    lock; on an exception (an interrupt among them) the staging folder and any
+    folder the run created are removed: ``out`` is as it was.
     """
 
     out: Path
@@ -278,6 +343,7 @@ class ResultsFolder:
     _fd: int | None = None
     _created: list[Path] = field(default_factory=list)
     _staging: Path | None = None
+    committed: bool = False  #: the new folder is in place (set by :meth:`commit`)
 
     @property
     def lock_path(self) -> Path:
@@ -349,31 +415,39 @@ class ResultsFolder:
             self._lock()
             self._recover()
             self.removed_temporaries = remove_stale_temporaries(self.out)
-            if self.clean:
-                self._staging = self.out.parent / f".{self.out.name}.new-{os.getpid()}"
-                self._staging.mkdir()
-                self.stored = {}
-            else:
-                self.stored = scan(self.out)
+            self.stored = {} if self.clean else scan(self.out)
+            if not self.out.is_symlink():
+                staging = self.out.parent / f".{self.out.name}.new-{os.getpid()}"
+                self._staging = staging
+                if self.clean or not self.out.is_dir():
+                    staging.mkdir()
+                else:  # the old folder's files as hard links: each write replaces one (atomic), the old is intact
+                    shutil.copytree(self.out, staging, symlinks=True, copy_function=_link_or_copy)
         except BaseException:
             self.__exit__(None, None, None, failed=True)
             raise
         return self
 
     def commit(self) -> None:
-        """Put the staged folder of a ``--clean`` run in place of the old one (atomically)."""
+        """Put the staged folder in place of the old one (atomically)."""
         if self._staging is None:
+            self.committed = True
             return
-        staging, self._staging = self._staging, None
+        staging = self._staging
         if not self.out.exists():
             os.replace(staging, self.out)
+            self._staging, self.committed = None, True
             return
         if _exchange(staging, self.out):
-            shutil.rmtree(staging, ignore_errors=True)  # now the old folder
+            self.committed = True  # the staging path now holds the old folder: removed here or by __exit__
+            shutil.rmtree(staging, ignore_errors=True)
+            self._staging = None
             return
+        self._staging = None
         old = self.out.parent / f".{self.out.name}.old-{os.getpid()}"
         os.replace(self.out, old)
         os.replace(staging, self.out)
+        self.committed = True
         shutil.rmtree(old, ignore_errors=True)
 
     def __exit__(self, exc_type, exc, tb, failed: bool | None = None) -> None:
@@ -388,6 +462,14 @@ class ResultsFolder:
                 for d in reversed(self._created):  # created for this run, and still empty: gone again
                     with contextlib.suppress(OSError):
                         d.rmdir()
+
+
+def _link_or_copy(src: str, dst: str) -> None:
+    """A hard link, or a copy where the file system has none."""
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
 
 
 def previous_manifest_rows(out: Path) -> dict[RunKey, dict[str, Any]]:

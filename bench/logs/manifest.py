@@ -28,7 +28,9 @@ Fields (see ``datasets/README.md``, section "Manifest"):
   producer is not known, e.g. a folder written before manifests listed it);
   the top-level ``command``, ``started``, ``git`` are those of the latest run
   into the folder;
-* ``recordings``: the ``.rrd`` files written, relative to ``DIR``.
+* ``recordings``: the ``.rrd`` files written, relative to ``DIR``;
+* ``broken_plugins``: one line per entry point that failed to load (only when
+  one did: its laws, cases or disturbances are in none of these runs).
 """
 
 from __future__ import annotations
@@ -241,7 +243,17 @@ def build_manifest(
         "timings": dict(timings or {}),
         "runs": run_rows,
         "recordings": sorted(_relative(p, out) for p in recordings),
+        **_broken_plugins(),
     }
+
+
+def _broken_plugins() -> dict[str, list[str]]:
+    """``{"broken_plugins": [message, ...]}`` for the entry points that failed to load (their laws, cases or
+    disturbances are in no run of this process); empty (no key) when every plugin loaded."""
+    from bench.registry import broken_plugins
+
+    broken = [b.message for b in broken_plugins()]
+    return {"broken_plugins": broken} if broken else {}
 
 
 def write_manifest(out: str | Path, runs: Iterable[Any], **kwargs: Any) -> Path:
@@ -255,7 +267,7 @@ def write_manifest(out: str | Path, runs: Iterable[Any], **kwargs: Any) -> Path:
 #: What :func:`stable_manifest` keeps: fields that do not change when the same commit is rerun on the same machine.
 _STABLE = {"format": None, "project": None, "git": ("source_commit", "source_dirty"),
            "python": ("version", "implementation"), "packages": None, "platform": ("system", "machine"),
-           "command": ("line",), "runs": None}
+           "command": ("line",), "runs": None, "broken_plugins": None}
 _STABLE_RUN = ("controller", "case", "disturbance", "status", "t_end", "config_hash", "files", "command")
 
 
@@ -266,8 +278,11 @@ def stable_manifest(manifest: Mapping[str, Any]) -> dict[str, Any]:
     detail (kernel release) or wall-clock stamp (start, end, timings, each
     run's ``started``), and the source commit rather than ``HEAD`` (which a
     commit of the report itself would change): committed reports stay
-    byte-identical when ``make bench`` reruns an unchanged commit. The
-    results folder's own ``manifest.json`` keeps everything.
+    byte-identical when ``make bench`` reruns an unchanged commit. Versions
+    (Python's and the packages') are ``major.minor``, and the command lines
+    lack the console-only options (``-q``): a patch release or a quiet run
+    changes no committed page. The results folder's own ``manifest.json``
+    keeps everything.
     """
     out: dict[str, Any] = {}
     for key, keep in _STABLE.items():
@@ -275,11 +290,37 @@ def stable_manifest(manifest: Mapping[str, Any]) -> dict[str, Any]:
         if value is None:
             continue
         if key == "runs" and isinstance(value, list):
-            value = [{k: r.get(k) for k in _STABLE_RUN if k in r} if isinstance(r, Mapping) else r for r in value]
+            value = [{k: _stable_value(k, r.get(k)) for k in _STABLE_RUN if k in r} if isinstance(r, Mapping) else r
+                     for r in value]
+        elif key == "packages" and isinstance(value, Mapping):
+            value = {k: _major_minor(v) for k, v in value.items()}
         elif keep is not None and isinstance(value, Mapping):
-            value = {k: value.get(k) for k in keep if k in value}
+            value = {k: _stable_value(k, value.get(k)) for k in keep if k in value}
         out[key] = value
     return out
+
+
+#: Options of `bench` that change what the console shows, never what is written (dropped from the report's copy).
+CONSOLE_OPTIONS = ("-q", "--quiet")
+
+
+def _major_minor(version: Any) -> Any:
+    """``"4.70.2"`` -> ``"4.70"``: a patch release changes no committed page (the folder's manifest keeps it)."""
+    if not isinstance(version, str):
+        return version
+    m = re.match(r"(\d+)\.(\d+)", version)
+    return f"{m.group(1)}.{m.group(2)}" if m else version
+
+
+def _stable_value(key: str, value: Any) -> Any:
+    if key == "version":  # Python's
+        return _major_minor(value)
+    if key in ("line", "command") and isinstance(value, str):
+        try:
+            return shlex.join(a for a in shlex.split(value) if a not in CONSOLE_OPTIONS)
+        except ValueError:
+            return value
+    return value
 
 
 def read_manifest(out: str | Path) -> dict[str, Any]:

@@ -68,6 +68,7 @@ gives the PNG's width x height in pixels.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import shutil
@@ -367,10 +368,21 @@ def _cell(runs: Sequence[Run]) -> tuple[str, str, str, str]:
     return r0.case, r0.disturbance, ct, dt
 
 
+TITLE_EM = 0.62  #: average width of a title character (em): 10 pt text is 10 x 0.62 pt a character
+TITLE_LINE = 0.17  #: inches per title line (10 pt at 1.2 line spacing)
+
+
 def _title(fig: Figure, kind: str, runs: Sequence[Run]) -> None:
+    """The two-line title; a subtitle wider than the figure is wrapped and the top margin grows to hold it."""
+    import textwrap
+
     case, dist, ct, dt = _cell(runs)
-    fig.suptitle(f"{KIND_TITLES[kind]} ({paper_figure_text(case, dist, kind)})\n"
-                 f"{case_label(case, ct)}; {disturbance_label(dist, dt)}", fontsize=10)
+    w, h = fig.get_size_inches()
+    chars = int(w * 72 / (10 * TITLE_EM))
+    lines = [f"{KIND_TITLES[kind]} ({paper_figure_text(case, dist, kind)})",
+             *textwrap.wrap(f"{case_label(case, ct)}; {disturbance_label(dist, dt)}", chars)]
+    fig.suptitle("\n".join(lines), fontsize=10)
+    fig.subplots_adjust(top=1 - (MARGINS["top"] + TITLE_LINE * (len(lines) - 2)) / h)
 
 
 def _last_finite(*arrays: np.ndarray) -> int | None:
@@ -479,6 +491,19 @@ def _bbox(x: np.ndarray, y: np.ndarray) -> np.ndarray | None:
     if not ok.any():
         return None
     return np.array([x[ok].min(), x[ok].max(), y[ok].min(), y[ok].max()])
+
+
+class _WidenedPathView(logging.Filter):
+    """Drops matplotlib's "Ignoring fixed x (y) limits to fulfill fixed data aspect with adjustable data limits": a
+    path figure with a run that leaves the view fixes both limits (:func:`_path_limits`) and its equal aspect
+    then widens one about its centre, as intended; the warning said so on every such figure drawn."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        msg = str(record.msg)  # x or y: whichever the aspect widens
+        return not (msg.startswith("Ignoring fixed ") and "limits to fulfill fixed data aspect" in msg)
+
+
+logging.getLogger("matplotlib.axes._base").addFilter(_WidenedPathView())
 
 
 def _path_limits(ax, ref: Run, runs: Sequence[Run]) -> None:
@@ -914,10 +939,11 @@ class CellRenderer:
 
     def __init__(self, workers: int = 2):
         import gc
-        import multiprocessing
+
+        from bench.logs.atomic import spawn_context  # Ctrl-C does not reach the workers: bench stops them
 
         self.workers = max(1, int(workers))
-        self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=spawn_context(),
                                          initializer=_worker_init, initargs=(gc.get_threshold(),))
         self._pool.submit(_ready)  # the first task starts every worker (spawn): they warm up now
         self._cells: dict[tuple[str, str], Any] = {}  # (case, disturbance) -> future of its files

@@ -25,6 +25,7 @@ from typing import Any
 
 import pandas as pd
 
+from bench.errors import counted
 from bench.analysis.claims import ClaimResult, format_claims
 from bench.report.figures import (KINDS, KIND_TITLES, PLANT_KINDS, case_label, case_order, controller_order,
                            disturbance_label, disturbance_order, paper_figure)
@@ -83,6 +84,20 @@ def _fmt(value: Any) -> str:
     if isinstance(value, float):
         return f"{value:g}"
     return str(value)
+
+
+
+def _opening(cells: Mapping[tuple[str, str], Mapping[str, Path]], claims: Sequence[ClaimResult]) -> str:
+    """The page's first sentence, true of this folder: the paper's figures only where its cells have paper
+    counterparts, its claims only where some apply."""
+    paper = any(paper_figure(case, dist, kind)[0] is not None for (case, dist), files in cells.items()
+                for kind in files)
+    figures = ("The paper's figures regenerated for every controller side by side" if paper else
+               "Figures of every controller side by side, per case and disturbance")
+    checked = ("the paper's claims checked" if claims else
+               "none of the paper's claims applies (the suite declares none: they are statements about its "
+               "ideal simulation)")
+    return f"{figures}, {checked}, and the metrics tables."
 
 
 def _distinct(values: Sequence[Any]) -> list[Any]:
@@ -148,17 +163,39 @@ def _manifest_summary(path: Path) -> str:
     return (": " + "; ".join(bits)) if bits else ""
 
 
+def _broken_plugins(path: Path) -> list[str]:
+    """One line naming the plugins that failed to load (the manifest's ``broken_plugins``), none when all loaded."""
+    try:
+        broken = json.loads(Path(path).read_text()).get("broken_plugins") or []
+    except (OSError, ValueError, AttributeError):
+        return []
+    return [f"- Not in these runs, failed to load: {'; '.join(map(str, broken))}."] if broken else []
+
+
+def _feasibility(df: pd.DataFrame) -> list[str]:
+    """The runs' warnings (the metrics table's ``warnings`` column: the references' feasibility, settings a
+    plant does not support), each once: properties of the cases, stated here, not on every run's console."""
+    seen = [w for text in (df["warnings"] if "warnings" in df else []) if isinstance(text, str)
+            for w in text.split("; ") if w]
+    if not seen:
+        return []
+    return ["Checked before the runs (properties of the cases and settings, not of the laws): "
+            + "; ".join(dict.fromkeys(seen)) + ".", ""]
+
+
 def _what_was_run(info: Mapping[str, Any], runs_dir: Path, page_dir: Path, manifest_link: str | None) -> list[str]:
     ctrl, cases, dists = info["controllers"], info["cases"], info["disturbances"]
     full = len(ctrl) * len(cases) * len(dists)
     partial = "" if info["n_runs"] == full else f" ({info['n_runs']} of the {full} combinations)"
     lines = ["## What was run", "",
-             f"{info['n_runs']} runs: {len(ctrl)} controllers x {len(cases)} cases x {len(dists)} disturbances"
+             f"{counted(info['n_runs'], 'run')}: {counted(len(ctrl), 'controller')} x {counted(len(cases), 'case')} x "
+             f"{counted(len(dists), 'disturbance')}"
              f"{partial}, read from the results folder `{_display_path(runs_dir, page_dir)}`.", ""]
     if manifest_link:
         lines += [f"- Manifest (versions, commit, command line, configuration hashes): [`manifest.json`]"
                   f"({manifest_link}), a copy of `{_display_path(runs_dir / MANIFEST_NAME, page_dir)}`"
                   + _manifest_summary(page_dir / manifest_link) + "."]
+        lines += _broken_plugins(page_dir / manifest_link)
     else:
         lines += [f"- Manifest: none found at `{_display_path(runs_dir / MANIFEST_NAME, page_dir)}`."]
     parts = []
@@ -200,13 +237,19 @@ def _claims(claims: Sequence[ClaimResult], page_dir: Path) -> list[str]:
                 "None of the paper's claims applies to these runs: their suite declares none (each of the paper's "
                 "thresholds is a statement about its ideal simulation). Read the comparison in the metrics below.", ""]
     n = sum(r.passed for r in claims)
+    unjudged = [r for r in claims if not r.judged]
+    missing = list(dict.fromkeys(lab for r in unjudged for lab in r.missing))
+    held = f"{n} of {len(claims)} claims hold on this results folder"
+    if unjudged:
+        held += (f"; {len(unjudged)} {'is' if len(unjudged) == 1 else 'are'} not judged, "
+                 f"{counted(len(missing), 'run')} they cover missing from it")
     source = Path(__file__).resolve().parents[1] / "analysis" / "claims.py"
     link = _rel_link(source, page_dir)
     where = f"[`bench/analysis/claims.py`]({link})" if link else "`bench/analysis/claims.py`"
     return ["## The paper's claims (`bench check`)", "",
-            f"{n} of {len(claims)} claims hold on this results folder. Each claim is judged on the worst of the "
-            "runs it covers; a covered run that is missing or stopped early fails it (except where the claim is "
-            "that the law fails). The claims, the sentences of the paper they check and their thresholds live in "
+            f"{held}. Each claim is judged on the worst of the runs it covers; a covered run that stopped early "
+            "fails it (except where the claim is that the law fails), a missing one leaves it not judged. The "
+            "claims, the sentences of the paper they check and their thresholds live in "
             f"{where}.",
             "",
             format_claims(list(claims), markdown=True), ""]
@@ -398,12 +441,12 @@ def readme_markdown(runs_dir: str | Path, reports_dir: str | Path, summaries: Se
     lines = [
         "# Results",
         "",
-        "The paper's figures regenerated for every controller side by side, the paper's claims checked, and the "
-        "metrics tables. Regenerated by `bench report` (which `bench run --all` calls) from a results folder; "
+        f"{_opening(cells, claims)} Regenerated by `bench report` (which `bench run` calls) from a results folder; "
         f"nothing here is edited by hand. Metric definitions and units: {card_text}.",
         "",
     ]
     lines += _what_was_run(info, runs_dir, page_dir, manifest_link)
+    lines += _feasibility(df)
     lines += _claims(claims, page_dir)
     summary_link = _local_link(summary_figure, page_dir)
     lines += _metrics(df, "metrics.md", titles, summary_link)

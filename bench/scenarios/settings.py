@@ -150,8 +150,13 @@ def load_scenario(path: str | Path) -> ScenarioFile:
 
 
 def run_duration(case: Case, settings: SimSettings) -> float:
-    """The run length of ``case`` under ``settings`` (s), checked to be a whole number of control periods."""
+    """The run length of ``case`` under ``settings`` (s), checked to be a whole number (at least one) of control
+    periods: a shorter run is a one-line :class:`ScenarioError` (``bench run`` and :func:`bench.run` both pass here).
+    """
     duration = settings.duration if settings.duration is not None else case.duration
+    if not duration >= settings.control_period * (1.0 - 1e-9):  # a run of no control step measures nothing
+        raise ScenarioError(f"case '{case.id}': duration: found {duration!r} s, expected at least one control period "
+                            f"({settings.control_period!r} s)")
     n = round(duration / settings.control_period)
     if abs(n * settings.control_period - duration) > 1e-9 * max(duration, 1.0):
         raise ScenarioError(f"case '{case.id}': duration {duration!r} s is not a multiple of the control period "

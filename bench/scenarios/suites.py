@@ -41,9 +41,10 @@ class Suite:
     ``model`` the controllers' nominal model (different: model mismatch): a
     parameter set of the plant, or ``"PLANT:SET"`` for a set of another plant
     (the suite ``remus`` runs ``remus-prestero`` with laws designed on
-    ``remus-3dof:paper``; a law that declares ``information.model == "plant"`` designs
-    on the plant instead, :class:`bench.control.Information`). ``claims``: ``"all"`` (every
-    claim of :data:`bench.analysis.claims.CLAIMS`) or a list of claim ids that apply
+    ``remus-3dof:prestero-identified``, fitted by ``bench identify``; a law that
+    declares ``information.model == "plant"`` designs on the plant instead,
+    :class:`bench.control.Information`). ``claims``: ``"all"`` (every claim of
+    :data:`bench.analysis.claims.CLAIMS`) or a list of claim ids that apply
     to the suite's results (possibly empty), checked by
     :func:`bench.analysis.claims.suite_claim_ids`.
     """
@@ -145,7 +146,8 @@ def resolve_suite(name_or_path: str | Suite) -> Suite:
 
 def resolve_model(name: str | None, plant: Any):
     """The controllers' nominal model: a parameter set of ``plant`` (default: its default set), or
-    ``"PLANT:SET"``, a set of another plant (the suite ``remus``: ``remus-3dof:paper`` on ``remus-prestero``).
+    ``"PLANT:SET"``, a set of another plant (the suite ``remus``:
+    ``remus-3dof:prestero-identified`` on ``remus-prestero``).
 
     Used by the planner (:func:`bench.studies.matrix.plan_runs`), sweeps and the leaderboard alike.
     """

@@ -33,6 +33,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from bench.errors import InputError
+from bench.errors import counted
 
 __all__ = ["DEFAULT_MAX_MEMORY", "DEFAULT_MAX_STEPS", "GIB", "LOG_ENCODING", "LOG_WRITERS", "TRACE_COPIES", "Budget",
            "RunShape", "check_budget", "check_limits", "estimate", "format_bytes"]
@@ -142,11 +143,11 @@ def check_budget(budget: Budget, max_memory: float | None = None, max_steps: flo
     mem_bound, step_bound = check_limits(max_memory, max_steps)
     if budget.memory > mem_bound:
         raise InputError(
-            f"{what} would hold about {format_bytes(budget.memory)} ({budget.runs} runs, "
+            f"{what} would hold about {format_bytes(budget.memory)} ({counted(budget.runs, 'run')}, "
             f"{format_bytes(budget.trace_bytes)} of traces, the largest {budget.rows:.4g} rows x {budget.columns} "
             f"columns), over the {format_bytes(mem_bound)} bound (--max-memory GIB); shrink it with {shrink}")
     if budget.steps > step_bound:
         raise InputError(
-            f"{what} would take {budget.steps:.3g} plant steps ({budget.runs} runs; about "
+            f"{what} would take {budget.steps:.3g} plant steps ({counted(budget.runs, 'run')}; about "
             f"{budget.steps / 4.6e6 / 60:.3g} core-minutes), over the {step_bound:.3g} bound (--max-steps N); "
             f"shrink it with {shrink_steps}")

@@ -39,10 +39,13 @@ the case's (disturbance, replicate) cells, the *same* resampled cells for
 every law (paired, as the draws are), so the intervals of two laws reflect
 the same uncertainty about the draws.
 
-Variants: ``"smc@tuned" = "reports/tune/smc-offset-line.toml"`` in
+Variants: ``"smc@tuned" = "datasets/gains/smc-tuned-offset-line.toml"`` in
 ``[variants]`` runs ``smc`` with that file's gains under the name
 ``smc@tuned``, beside ``smc`` with its defaults; the page names every law's
-gains (defaults, or the file).
+gains (defaults, or the file). The path is found as a suite's gains entry is
+(:func:`bench.studies.sweep.variant_gains_path`: ids and ``datasets/...``
+from the data folder, else beside the leaderboard file), so a shipped
+leaderboard works from an installed wheel.
 """
 
 from __future__ import annotations

@@ -40,8 +40,9 @@ zigzag (10/10 by default: ``delta`` = 10 deg, switching heading 10 deg)
     the heading goes past ``+-switch`` after the first and second reversal;
     the times of the first reversals (s).
 pull-out (``delta`` for 60 s, then 0 for 90 s)
-    turn rate before release (deg/s) and the residual turn rate at the end
-    (deg/s): a directionally stable vehicle returns to a straight course
+    turn rate before release (deg/s, its magnitude, as the turning circle's)
+    and the residual turn rate at the end (deg/s, positive in the direction
+    of the initial turn): a directionally stable vehicle returns to a straight course
     (residual ~0), an unstable one keeps turning (Prestero's REMUS: about
     6 deg/s either way, the Munk moment's instability).
 
@@ -68,8 +69,9 @@ from bench.scenarios.settings import SimSettings
 from bench.scenarios.tables import data_dir
 from bench.sim.harness import RunResult, simulate
 
-__all__ = ["KINDS", "ManoeuvreLaw", "ManoeuvreResult", "PRESTERO_FIN", "figure", "manoeuvre_command", "manoeuvre_law",
-           "min_turn_radius", "pull_out", "run_manoeuvre", "save_figure", "straight_speed", "turning_circle", "zigzag"]
+__all__ = ["KINDS", "ManoeuvreLaw", "ManoeuvreResult", "PRESTERO_FIN", "check_limits", "figure", "manoeuvre_command",
+           "manoeuvre_law", "min_turn_radius", "pull_out", "run_manoeuvre", "save_figure", "straight_speed",
+           "turning_circle", "zigzag"]
 
 KINDS = ("turning-circle", "zigzag", "pull-out")
 #: Prestero's fin moment coefficient N_uudr (kg/rad): the rudder of a plant that takes a yaw moment.
@@ -280,7 +282,9 @@ def pull_out(plant: str, rudder_deg: float = 15.0, thrust: float = 3.86, params:
     tr = run.trace
     t, r = tr["t"], tr["r"]
     k = int(np.searchsorted(t, release)) - 1
-    figs = {"approach_speed": U0, "turn_rate_before": math.degrees(r[k]), "residual_turn_rate": math.degrees(r[-1]),
+    turn = np.sign(r[k]) or 1.0  # the turn rates are magnitudes in the direction of the turn, as the circle's
+    figs = {"approach_speed": U0, "turn_rate_before": math.degrees(abs(r[k])),
+            "residual_turn_rate": math.degrees(turn * r[-1]),
             "residual_radius": math.hypot(tr["u"][-1], tr["v"][-1]) / max(abs(r[-1]), 1e-12)}
     units = {"approach_speed": "m/s", "turn_rate_before": "deg/s", "residual_turn_rate": "deg/s",
              "residual_radius": "m"}
@@ -304,14 +308,21 @@ def min_turn_radius(plant: str = "remus-prestero", rudder_deg: float | None = No
 # ---------------------------------------------------------------------------
 # figures and the command
 # ---------------------------------------------------------------------------
+def _wrapped_deg(angle: np.ndarray) -> np.ndarray:
+    """``angle`` (rad) in deg, wrapped to [-180, 180), with a gap (NaN) where it wraps, so no line crosses the plot."""
+    deg = (np.degrees(angle) + 180.0) % 360.0 - 180.0
+    jump = np.flatnonzero(np.abs(np.diff(deg)) > 180.0) + 1
+    return np.insert(deg, jump, np.nan), jump
+
+
 def figure(result: ManoeuvreResult):
-    """The manoeuvre as a :class:`matplotlib.figure.Figure` (Agg, no pyplot): the track to scale, and the
-    heading and rudder against time."""
+    """The manoeuvre as a :class:`matplotlib.figure.Figure` (Agg, no pyplot): the track to scale, the figures
+    beside it (never over it), and the heading (wrapped to [-180, 180) deg), turn rate and rudder against time."""
     from matplotlib.figure import Figure
 
     tr = result.run.trace
-    fig = Figure(figsize=(10, 4.2))
-    a1, a2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.4]})
+    fig = Figure(figsize=(11.5, 4.4))
+    a1, a0, a2 = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1, 0.42, 1.4]})
     a1.plot(tr["y"], tr["x"], color="C0")
     a1.plot([0], [0], "k^", label="execute")
     a1.set_aspect("equal", adjustable="datalim")
@@ -320,17 +331,21 @@ def figure(result: ManoeuvreResult):
     a1.set_title(f"{result.kind}: track")
     a1.grid(True, alpha=0.3)
     a1.legend(loc="best", fontsize=8)
-    a2.plot(tr["t"], np.degrees(tr["psi"]), color="C0", label="heading psi (deg)")
+    text = "\n".join(f"{k} = {v:.3g} {result.units.get(k, '')}" for k, v in result.figures.items())
+    a0.axis("off")
+    a0.text(0.0, 0.5, text, transform=a0.transAxes, fontsize=8, va="center", ha="left", family="monospace")
+    heading, jump = _wrapped_deg(tr["psi"])
+    t = np.insert(np.asarray(tr["t"], dtype=float), jump, np.nan)
+    a2.plot(t, heading, color="C0", label="heading psi (deg, wrapped)")
+    a2.plot(tr["t"], np.degrees(tr["r"]), color="C2", lw=1.0, label="turn rate r (deg/s)")
     a2.plot(tr["t"], np.degrees(tr["delta_cmd"]), color="C3", ls="--", label="rudder command (deg)")
     if "delta_r" in tr:
         a2.plot(tr["t"], np.degrees(tr["delta_r"]), color="C1", lw=0.8, label="rudder applied (deg)")
     a2.set_xlabel("t (s)")
-    a2.set_title(f"{result.plant} ({result.params}), rudder {result.rudder_deg:g} deg, thrust {result.thrust:g} N")
+    a2.set_title(f"{result.plant} ({result.params}), rudder {result.rudder_deg:g} deg, thrust {result.thrust:g} N",
+                 fontsize=10)
     a2.grid(True, alpha=0.3)
     a2.legend(loc="best", fontsize=8)
-    text = "\n".join(f"{k} = {v:.3g} {result.units.get(k, '')}" for k, v in result.figures.items())
-    a1.text(0.02, 0.02, text, transform=a1.transAxes, fontsize=7, va="bottom", family="monospace",
-            bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"})
     fig.tight_layout()
     return fig
 
@@ -349,6 +364,25 @@ def save_figure(result: ManoeuvreResult, folder: Path) -> Path:
     return path
 
 
+def check_limits(plant: str, rudder: float | None, thrust: float) -> None:
+    """Refuse a rudder (deg) or thrust (N) beyond the plant's actuator limits (its preset), one line each.
+
+    The harness would clip them silently: the figures would be those of the
+    limit under the header of the value asked for. The rudder limit applies
+    where the manoeuvre commands the rudder angle itself (a plant with an
+    allocation); a value at the limit runs.
+    """
+    _, act, fin = _plant_and_actuators(plant)
+    where = f"the {{}} limit of {plant} (datasets/actuators/{plant}.toml)"
+    if thrust > act.tau_u_max * (1.0 + 1e-9):
+        raise InputError(f"option '--thrust': found {thrust!r} N, expected at most {act.tau_u_max:g} N, "
+                         + where.format("thrust"))
+    limit_deg = math.degrees(act.tau_r_max)
+    if fin == 0.0 and rudder is not None and abs(rudder) > limit_deg * (1.0 + 1e-9):
+        raise InputError(f"option '--rudder': found {rudder!r} deg, expected at most {limit_deg:.4g} deg in "
+                         "magnitude, " + where.format("rudder"))
+
+
 def run_manoeuvre(kind: str, plant: str, rudder: float | None = None, thrust: float = 3.86,
                   params: str | None = None) -> ManoeuvreResult:
     """One manoeuvre by name (:data:`KINDS`); ``rudder`` in deg (default 15, 10 for the zig-zag)."""
@@ -359,6 +393,7 @@ def run_manoeuvre(kind: str, plant: str, rudder: float | None = None, thrust: fl
     if not math.isfinite(thrust) or thrust <= 0:
         raise InputError(f"option '--thrust': found {thrust!r} N, expected a positive number")
     registry.plants.get(plant)  # an unknown plant is bad input
+    check_limits(plant, rudder, thrust)
     if kind == "turning-circle":
         return turning_circle(plant, 15.0 if rudder is None else rudder, thrust, params)
     if kind == "zigzag":

@@ -18,8 +18,10 @@ are the traces on disk; the metrics table (``DIR/metrics.csv``,
 ``DIR/metrics.parquet``), the manifest, the recordings and the report are
 regenerated from all of them; a run into a folder merges, a rerun of a cell
 replaces it, a run with another configuration is refused unless ``clean``
-(``--clean``, atomic). With a suite the report goes to ``reports_dir`` (default
-``reports/``, or the suite's ``reports_dir``) unless ``--no-report``. The
+(``--clean``, atomic). With a suite the report goes to ``reports_dir``, by default
+beside the results (``DIR/reports``), or the suite's own ``reports_dir`` for the
+suite's own results folder in the source checkout (:func:`default_reports_dir`),
+unless ``--no-report``. The
 report is made from the runs in memory (those just run, and the folder's
 others read back), equal to what the trace files hold
 (:func:`bench.logs.traces.stored_pair`); on 2 CPUs or more its figures are
@@ -54,6 +56,7 @@ model yet (:func:`unsupported_features`).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import sys
@@ -75,15 +78,18 @@ from bench.scenarios.operation import Noise, parse_actuators, parse_noise
 from bench.scenarios.references import resolve_case
 from bench.scenarios.settings import DEFAULT_PLANT, SimSettings, load_scenario, run_duration
 from bench.scenarios.suites import Suite, resolve_model, resolve_suite
+from bench.errors import counted
 from bench.sim.harness import RunResult, simulate_batch, simulate_part
 from bench.studies.budget import Budget, RunShape, check_budget, estimate
 
-__all__ = ["DEFAULT_OUT", "DEFAULT_REPORTS", "DEFAULT_SINGLE_OUT", "Plan", "apply_options", "execute", "resolve_model",
-           "plan_runs", "planned_configs", "run_command", "run_plan", "unsupported_features", "write_results"]
+__all__ = ["DEFAULT_OUT", "DEFAULT_REPORTS", "DEFAULT_SINGLE_OUT", "REPORTS_SUBDIR", "Plan", "apply_options",
+           "default_reports_dir", "execute", "resolve_model", "plan_runs", "planned_configs", "run_command", "run_plan",
+           "source_root", "unsupported_features", "write_results"]
 
 DEFAULT_OUT = Path("datasets/runs")  #: the paper suite's results folder (its own ``out``)
 DEFAULT_SINGLE_OUT = Path("build/runs")  #: single cells (no suite): a scratch folder, not the committed matrix
-DEFAULT_REPORTS = Path("reports")
+DEFAULT_REPORTS = Path("reports")  #: the paper suite's committed report (its own ``reports_dir``)
+REPORTS_SUBDIR = "reports"  #: a run's report beside its results: ``DIR/reports`` (:func:`default_reports_dir`)
 
 _STEP_OPTIONS = (("duration", "duration"), ("dt", "dt"), ("control_period", "control-period"),
                  ("log_rate", "log-rate"))
@@ -317,8 +323,8 @@ def plan_runs(*, controllers: Any = None, cases: Any = None, disturbances: Any =
         suite_claim_ids(suite_obj)  # a suite naming an unknown claim is bad input
 
     out_path = Path(out) if out is not None else (Path(suite_obj.out) if suite_obj else DEFAULT_SINGLE_OUT)
-    reports = Path(reports_dir) if reports_dir is not None else (
-        Path(suite_obj.reports_dir) if suite_obj else DEFAULT_REPORTS)
+    reports = Path(reports_dir) if reports_dir is not None else default_reports_dir(
+        out_path, suite_obj if out is None else None)
     plan = Plan(ctrl_classes, case_objs, dist_objs, params_obj, settings, model_obj, gains_map, suite_obj, out_path,
                 reports, {}, plant_obj, None, recordings, limits=(max_memory, max_steps))
     # what it will hold and compute, before anything that scales with it (the feasibility sampling is bounded too)
@@ -332,6 +338,26 @@ def plan_runs(*, controllers: Any = None, cases: Any = None, disturbances: Any =
     plan.warnings = {c.id: reference_warnings(c, durations[c.id], params_obj, settings.actuators, plant=plant_obj)
                      + common for c in case_objs}
     return plan
+
+
+def source_root() -> Path | None:
+    """The source checkout ``bench`` runs from (``pyproject.toml`` and ``datasets/`` beside the package), or None
+    (an installed wheel)."""
+    root = Path(__file__).resolve().parents[2]
+    return root if (root / "pyproject.toml").is_file() and (root / "datasets").is_dir() else None
+
+
+def default_reports_dir(out: Path, suite: Suite | None = None) -> Path:
+    """Where a run's report goes when ``--reports-dir`` is not given: beside its results, ``out/REPORTS_SUBDIR``.
+
+    Only a suite's own results folder (``suite`` given: no ``--out``) in the source checkout the package runs
+    from keeps the suite's ``reports_dir`` (``reports/``, ``reports/remus``: the committed reports, what
+    ``make bench`` regenerates). From an installed wheel, or with ``--out``, nothing is written outside ``out``.
+    """
+    root = source_root()
+    if suite is not None and root is not None and Path(suite.out).resolve().is_relative_to(root):
+        return Path(suite.reports_dir)
+    return Path(out) / REPORTS_SUBDIR
 
 
 def check_laws(plan: Plan) -> None:
@@ -402,6 +428,14 @@ def run_plan(controllers, cases, disturbances, params, settings, progress: bool 
     cells = [(c, d) for c in cases for d in disturbances]
     bar = tqdm(total=len(controllers) * len(cells), unit="run", file=sys.stderr, desc="simulating",
                disable=not (progress and sys.stderr.isatty()))
+    from bench.studies.sweep import PipeProgress
+
+    ticker = PipeProgress("simulating", len(controllers) * len(cells), on=progress)  # a pipe: a line a minute
+
+    def tick(n: int) -> None:
+        bar.update(n)
+        ticker.update(n)
+
     jobs = []  # (cls, cells of one run length)
     for cls in controllers:
         groups: dict[float, list] = {}
@@ -421,9 +455,11 @@ def run_plan(controllers, cases, disturbances, params, settings, progress: bool 
     pool = None
     if offload and any(getattr(cls, "kernel", None) is None and len(g) > 1 for cls, g in jobs):
         import concurrent.futures as cf
-        import multiprocessing as mp
 
-        pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+        from bench.logs.atomic import spawn_context
+
+        # Ctrl-C does not reach the worker (the terminal sends it to the whole group): this process stops it
+        pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=spawn_context())
     batches: list[list[RunResult] | None] = [None] * len(jobs)
     try:
         if pool is not None:
@@ -442,7 +478,7 @@ def run_plan(controllers, cases, disturbances, params, settings, progress: bool 
                 continue
             batches[j] = simulate_batch(build(cls), [c for c, _ in group], [d for _, d in group], params, settings,
                                         plant=plant)
-            bar.update(len(batches[j]))
+            tick(len(batches[j]))
         for j, (k, fut) in remote.items():
             cls, group = jobs[j]
             here = simulate_batch(build(cls), [c for c, _ in group[:k]], [d for _, d in group[:k]], params, settings,
@@ -454,7 +490,12 @@ def run_plan(controllers, cases, disturbances, params, settings, progress: bool 
                 there = simulate_batch(build(cls), [c for c, _ in rest], [d for _, d in rest], params, settings,
                                        plant=plant)
             batches[j] = here + there
-            bar.update(len(batches[j]))
+            tick(len(batches[j]))
+    except BaseException:  # an interrupt among them: the worker's batch is not waited for
+        if pool is not None:
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.terminate()
+        raise
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
@@ -541,7 +582,7 @@ def write_results(results: list[RunResult], controllers, out: Path, recordings: 
     touched = {(r.case, r.disturbance) for r in results}
     stored = [_StoredRun(t, s) for t, s in kept]
     t_logs = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool:
+    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool, _cancel_on_error(pool):
         futures = [pool.submit(per_run, r) for r in results]
         t_rrd = time.perf_counter()
         rrd_paths = write_recordings(results + [s for s in stored if (s.case, s.disturbance) in touched], out) \
@@ -573,6 +614,16 @@ def write_results(results: list[RunResult], controllers, out: Path, recordings: 
     return timings
 
 
+@contextlib.contextmanager
+def _cancel_on_error(pool):
+    """On an exception (an interrupt) the pool's queued writes are dropped, not run first (the folder is discarded)."""
+    try:
+        yield
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+
+
 def _summary(results: list[RunResult], wall: float, kept: int = 0) -> tuple[str, str]:
     """The per-run lines and the one summary line."""
     lines = []
@@ -582,10 +633,33 @@ def _summary(results: list[RunResult], wall: float, kept: int = 0) -> tuple[str,
         lines.append(f"  {r.controller:<15} {r.case:<12} {r.disturbance:<11} {r.status:<9} t_end={r.t_end:6.2f} s  "
                      f"final error={final} m" + (f"  ({r.message})" if r.message else ""))
     counts = {s: sum(r.status == s for r in results) for s in ("ok", "diverged", "singular", "error")}
-    line = f"{len(results)} runs in {wall:.1f} s: " + ", ".join(f"{v} {k}" for k, v in counts.items())
+    line = f"{counted(len(results), 'run')} in {wall:.1f} s: " + ", ".join(f"{v} {k}" for k, v in counts.items())
     if kept:
-        line += f" ({kept} other runs kept in the folder)"
+        line += f" ({counted(kept, 'other run')} kept in the folder)"
     return "\n".join(lines), line
+
+
+def _shipped_cases(cases) -> set[str]:
+    """The ids of the cases read from the data folder (``datasets/cases/``): their feasibility warnings are
+    known properties of the benchmark (the paper's circle is tighter than the vehicle turns), stated once on
+    the results page rather than on every run's console."""
+    from bench.scenarios.tables import data_dir
+
+    folder = (data_dir() / "cases").resolve()
+    return {c.id for c in cases if getattr(c, "source", "") and Path(c.source).resolve().parent == folder}
+
+
+def _shown(path: str | Path) -> str:
+    """A file as a console line names it: from the current folder, else ``datasets/...`` (the data folder)."""
+    from bench.scenarios.tables import data_dir
+
+    p = Path(path).resolve()
+    for base, prefix in ((Path.cwd().resolve(), ""), (data_dir().resolve(), "datasets/")):
+        try:
+            return prefix + p.relative_to(base).as_posix()
+        except ValueError:
+            pass
+    return str(path)
 
 
 def execute(plan: Plan, *, clean: bool = False, quiet: bool = False, report: bool | None = None,
@@ -596,15 +670,22 @@ def execute(plan: Plan, *, clean: bool = False, quiet: bool = False, report: boo
     the summary line on stdout (warnings still go to stderr; no progress bar,
     no per-run lines, no note on the logs written). Returns the runs just made.
     """
-    from bench.logs.folder import ResultsFolder, check_coherent, previous_manifest_rows, read_runs
+    from bench.logs.folder import ResultsFolder, check_coherent, check_writable, previous_manifest_rows, read_runs
     from bench.logs.manifest import git_state, utc_now
 
+    report = plan.matrix if report is None else report
+    check_writable(plan.out, "option '--out'")  # before anything runs: not a traceback after the simulation
+    if report:
+        check_writable(plan.reports_dir, "option '--reports-dir'")
     started = utc_now()
     git = git_state()  # before anything is written: "uncommitted changes" means the tree was dirty before the run
-    report = plan.matrix if report is None else report
     warn = lambda m: print(m, file=sys.stderr)  # noqa: E731  (warnings, on stderr, also with quiet)
-    for w in dict.fromkeys(w for ws in plan.warnings.values() for w in ws):
+    stated = _shipped_cases(plan.cases) if report else set()  # the page states their warnings once
+    for w in dict.fromkeys(w for cid, ws in plan.warnings.items() if cid not in stated for w in ws):
         warn(f"warning: {w}")
+    if plan.matrix:  # a suite takes every registered law (case, disturbance): say which plugin it cannot take
+        for b in registry.broken_plugins():
+            warn(f"warning: {b.message}; not in this run")
     controllers, cases, disturbances, params, settings = plan
     with ResultsFolder(plan.out, clean=clean) as folder:
         for p in folder.removed_temporaries:
@@ -647,11 +728,18 @@ def execute(plan: Plan, *, clean: bool = False, quiet: bool = False, report: boo
             write_results(results, controllers, folder.write_dir, recordings=plan.recordings,
                           argv=argv or list(sys.argv), started=started, kept=kept, git=git,
                           previous={} if clean else previous_manifest_rows(plan.out), verbose=not quiet)
-            folder.commit()
-            if report:
-                from bench.report.build import write_report
+            try:
+                folder.commit()
+                if report:
+                    from bench.report.build import write_report
 
-                write_report(plan.out, plan.reports_dir, renderer=renderer, runs=pairs)
+                    write_report(plan.out, plan.reports_dir, renderer=renderer, runs=pairs)
+            except KeyboardInterrupt:
+                if not folder.committed:
+                    raise
+                raise KeyboardInterrupt(f"the results in {plan.out} are complete" + (
+                    f", the report in {plan.reports_dir} is not: `bench report {plan.out} --reports-dir "
+                    f"{plan.reports_dir}`" if report else "")) from None
         finally:
             if renderer is not None:
                 renderer.close()
@@ -665,7 +753,8 @@ def execute(plan: Plan, *, clean: bool = False, quiet: bool = False, report: boo
     if plan.matrix:
         claims, sid = suite_claim_ids(plan.suite), plan.suite.id
         if not claims:
-            log(f"suite '{sid}': none of the paper's claims applies (see {plan.suite.source}); nothing to check")
+            log(f"suite '{sid}': none of the paper's claims applies (see {_shown(plan.suite.source)}); "
+                "nothing to check")
         else:
             log(f"suite '{sid}': {len(claims)} of the paper's claims apply; check them with `bench check {plan.out}`")
     return results
@@ -683,8 +772,28 @@ def run_command(*, argv: list[str] | None = None, clean: bool = False, quiet: bo
                          if key not in new_keys and r.summary is not None)
         if kept_bytes:
             plan.check_budget(kept_bytes)
-    execute(plan, clean=clean, quiet=quiet, report=plan.matrix and not no_report, argv=argv)
+    existed = {p: p.exists() for p in (plan.out, plan.reports_dir)}
+    try:
+        execute(plan, clean=clean, quiet=quiet, report=plan.matrix and not no_report, argv=argv)
+    except BaseException as exc:
+        if not existed[plan.reports_dir]:  # the folders a report that was not written created, empty: gone
+            _remove_empty_tree(plan.reports_dir)
+        if isinstance(exc, KeyboardInterrupt):  # bench.cli.main prints it on one line: what the folder holds
+            raise KeyboardInterrupt(str(exc) or (f"{plan.out} is as it was before the run" if existed[plan.out]
+                                                 else f"nothing written to {plan.out}")) from None
+        raise
     return 0
+
+
+def _remove_empty_tree(path: Path) -> None:
+    """Remove ``path`` and the folders under it, if they hold no file."""
+    import os
+
+    if not path.is_dir() or path.is_symlink():
+        return
+    for root, _, _ in sorted(os.walk(path), key=lambda w: -len(w[0])):
+        with contextlib.suppress(OSError):
+            os.rmdir(root)
 
 
 def _stored_bytes(summary: Mapping[str, Any]) -> float:

@@ -586,13 +586,16 @@ def _warm_worker() -> str:
 
 
 def measure_dask(tmp: Path, runs: int, workers: int, log) -> Row:
+    import dask
     from distributed import Client, LocalCluster
 
     from bench.studies.sweep import load_sweep, run_sweep
 
     spec = load_sweep(_sweep_file(tmp, runs, DURATION, chunk=max(1, min(100, runs // 8))))
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None, silence_logs=40) as cluster:
+    # dask's scratch (its locks and workers' spill folders) under tmp, removed with it: no dask-scratch-space left
+    with dask.config.set({"temporary-directory": str(tmp)}), \
+            LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         dashboard_address=None, silence_logs=40) as cluster:
         with Client(cluster.scheduler_address) as client:
             client.run(_warm_worker)  # imports and the compiled loop's load, outside the timing
         import pandas  # noqa: F401  - the client's writing imports, outside the timing

@@ -74,12 +74,14 @@ from plants.remus import RemusParams
 
 __all__ = [
     "Draw",
+    "PipeProgress",
     "Variant",
     "SweepSpec",
     "draw",
     "load_sweep",
     "parse_sweep",
     "resolve_variants",
+    "variant_gains_path",
     "variant_class",
     "run_chunk",
     "run_sweep",
@@ -231,15 +233,29 @@ def resolve_variants(names, table: dict[str, str], where: str) -> tuple[Variant,
         if name not in table:
             raise ScenarioError(f"{where}: field 'variants': missing {name!r}, expected a gains file for it "
                                 f"(variants.\"{name}\" = \"path/to/gains.toml\")")
+        path = variant_gains_path(table[name], where)
         try:
-            file_law, values = load_gains(table[name])
+            file_law, values = load_gains(path)
             if file_law != base:
                 raise ScenarioError(f"gains file {table[name]}: names controller '{file_law}', expected '{base}'")
             overrides = gain_overrides(cls, values, f"gains file {table[name]}")
         except ValueError as exc:
             raise ScenarioError(f"{where}: field 'variants.{name}': {exc}") from None
-        out.append(Variant(name, base, str(table[name]), tuple(sorted(overrides.items()))))
+        out.append(Variant(name, base, path.as_posix(), tuple(sorted(overrides.items()))))
     return tuple(out)
+
+
+def variant_gains_path(value: str, where: str = "") -> Path:
+    """A variant's gains file as a path, resolved as a suite's gains entry is (an id of ``datasets/gains/``, a
+    path from the current folder, ``datasets/...`` from the data folder), then from the folder of the file
+    ``where`` that names it; the value as given when none exists (its error then names it)."""
+    from bench.scenarios.suites import gains_file_path
+
+    path = gains_file_path(value)
+    if path.is_file() or path.is_absolute():
+        return path
+    beside = Path(where).parent / value if where else None
+    return beside if beside is not None and Path(where).is_file() and beside.is_file() else path
 
 
 @dataclass(frozen=True)
@@ -704,9 +720,11 @@ class _LocalExecutor:
                 yield run_chunk(job)
             return
         import concurrent.futures as cf
-        import multiprocessing as mp
 
-        pool = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"))
+        from bench.logs.atomic import spawn_context
+
+        # Ctrl-C does not reach the workers (sent to the whole process group): the client stops them, no traceback
+        pool = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=spawn_context())
         todo = iter(jobs)
         pending: set = set()
         try:
@@ -720,6 +738,10 @@ class _LocalExecutor:
                 done, pending = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
                 for fut in done:
                     yield fut.result()
+        except BaseException:  # an interrupt: the running chunks are not waited for (the finished ones are kept)
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.terminate()
+            raise
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
 
@@ -787,10 +809,12 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor: str = "local", scheduler:
     t0 = time.perf_counter()
     bar = tqdm(total=total, initial=done_runs, unit="run", desc=f"sweep {spec.id}", file=sys.stderr,
                disable=not (progress and sys.stderr.isatty()), smoothing=0.1, dynamic_ncols=True)  # a terminal only
+    ticker = PipeProgress(f"sweep {spec.id}", total, done_runs, on=progress)
     try:
         for result in ex.run(todo):
             _write_chunk(out, spec, result, fingerprints[result.controller])
             bar.update(len(result.rows))
+            ticker.update(len(result.rows))
     finally:
         bar.close()
     wall = time.perf_counter() - t0
@@ -803,6 +827,25 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor: str = "local", scheduler:
     with atomic_path(out / "sweep.json") as tmp:
         tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     return manifest
+
+
+class PipeProgress:
+    """The progress bar's stand-in when stderr is not a terminal (a pipe, a CI log): one line a minute at most
+    (``sweep ID: N of M runs, T s``), the first after a minute (a short stage stays silent); none on a
+    terminal (the bar shows it) or with ``on`` false (``-q``)."""
+
+    def __init__(self, label: str, total: int, done: int = 0, on: bool = True, every: float = 60.0):
+        self.label, self.total, self.done, self.every = label, total, done, every
+        self.on = on and not sys.stderr.isatty()
+        self.t0 = self.last = time.monotonic()
+
+    def update(self, n: int) -> None:
+        self.done += n
+        now = time.monotonic()
+        if self.on and now - self.last >= self.every and self.done < self.total:
+            self.last = now
+            print(f"{self.label}: {self.done} of {self.total} runs, {now - self.t0:.0f} s", file=sys.stderr,
+                  flush=True)
 
 
 def _assemble(out: Path, spec: SweepSpec, jobs: list[ChunkJob]) -> Path:
@@ -864,13 +907,25 @@ def summary_table(runs, metrics=DEFAULT_REPORT_METRICS):
     return pd.DataFrame(rows)
 
 
+def _command(source: str) -> str:
+    """The command that regenerates a sweep's page, with no absolute path: ``bench sweep ID`` for a shipped
+    file (found from anywhere), else the file's path from the current folder (its name if it is elsewhere)."""
+    src = Path(source).resolve()
+    if src == (data_dir() / "sweeps" / f"{src.stem}.toml").resolve():
+        return f"bench sweep {src.stem}"
+    try:
+        return f"bench sweep {src.relative_to(Path.cwd().resolve()).as_posix()}"
+    except ValueError:
+        return f"bench sweep {src.name}"
+
+
 def summary_markdown(spec: SweepSpec, table) -> str:
     from bench.analysis.metrics import METRIC_UNITS
     from bench.report.tables import format_number
 
     s = spec
     lines = [f"# Sweep `{s.id}`" + (f": {s.title}" if s.title else ""), "",
-             f"Regenerated by `bench sweep {Path(s.source).as_posix()}`. {s.description}".rstrip(), "",
+             f"Regenerated by `{_command(s.source)}`. {s.description}".rstrip(), "",
              f"- runs: {len(s.controllers)} controllers x {len(s.cases)} cases x {len(s.disturbances)} disturbances "
              f"x {s.replicates} replicates = {len(s.controllers) * s.runs_per_controller()}, "
              + (f"{s.duration:g} s each" if len({s.case_duration(i) for i in range(len(s.cases))}) == 1 else
