@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from bench import registry
-from bench.registry import Registry
+from conftest import install_plugin_distribution
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = [sys.executable, "-m", "bench.cli"]
@@ -60,26 +60,16 @@ def test_the_shipped_variant_gains_resolve_outside_the_checkout(tmp_path, monkey
 @pytest.fixture
 def one_broken_plugin(tmp_path, monkeypatch):
     """The controllers' registry holding only a distribution's two entry points: a law, and one that fails."""
-    (tmp_path / "h11_laws.py").write_text(textwrap.dedent('''
+    return install_plugin_distribution(tmp_path, monkeypatch, "h11_laws", '''
         from controllers.smc import PaperSMC
 
         class GoodLaw(PaperSMC):
             """A law that loads."""
             description = ""
-    '''))
-    dist = tmp_path / "h11_laws-0.1.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: h11-laws\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text("[auv_bench.h11_controllers]\ngood-law = h11_laws:GoodLaw\n"
-                                           "bad-law = h11_laws_missing:Law\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.delitem(sys.modules, "h11_laws", raising=False)
-    fresh = Registry("controller", "auv_bench.h11_controllers", name_attr="name")
-    monkeypatch.setattr(registry, "controllers", fresh)
-    import bench.studies.matrix as matrix
-
-    monkeypatch.setattr(matrix.registry, "controllers", fresh)
-    return fresh
+    ''', "h11-laws", "auv_bench.h11_controllers", """
+        good-law = h11_laws:GoodLaw
+        bad-law = h11_laws_missing:Law
+    """)
 
 
 def test_a_run_over_every_law_says_which_plugin_failed(one_broken_plugin, tmp_path, capsys):

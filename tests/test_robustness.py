@@ -10,7 +10,6 @@ import shutil
 import socket
 import subprocess
 import sys
-import textwrap
 import time
 import tomllib
 from pathlib import Path
@@ -26,6 +25,7 @@ from bench.logs.folder import ResultsFolder, _exchange
 from bench.logs.manifest import read_manifest
 from bench.logs.traces import read_trace
 from bench.registry import NameMismatchError, PluginLoadError, Registry
+from conftest import install_plugin_distribution
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = ["--duration", "1", "--no-recordings", "-q"]
@@ -331,7 +331,7 @@ def test_scenario_and_gains_files_list_their_keys(tmp_path):
 @pytest.fixture
 def broken_plugins(tmp_path, monkeypatch):
     """A distribution declaring a working law, one that fails to import, and one whose names disagree."""
-    (tmp_path / "extra_auv_laws.py").write_text(textwrap.dedent('''
+    return install_plugin_distribution(tmp_path, monkeypatch, "extra_auv_laws", '''
         from bench.registry import controllers
         from controllers.smc import PaperSMC
 
@@ -342,24 +342,11 @@ def broken_plugins(tmp_path, monkeypatch):
         @controllers.register("registered-elsewhere")
         class Misnamed(PaperSMC):
             """Registered under a name its entry point does not use."""
-    '''))
-    dist = tmp_path / "extra_auv_laws-0.1.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: extra-auv-laws\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text(textwrap.dedent("""
-        [auv_bench.controllers]
+    ''', "extra-auv-laws", "auv_bench.controllers", """
         extra-law = extra_auv_laws:ExtraLaw
         no-such-module = extra_auv_laws_missing:Law
         misnamed = extra_auv_laws:Misnamed
-    """))
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.delitem(sys.modules, "extra_auv_laws", raising=False)
-    fresh = Registry("controller", "auv_bench.controllers", name_attr="name")
-    monkeypatch.setattr(registry, "controllers", fresh)
-    import bench.studies.matrix as matrix
-
-    monkeypatch.setattr(matrix.registry, "controllers", fresh)
-    return fresh
+    """)
 
 
 def test_broken_plugins_are_listed_and_the_rest_works(broken_plugins, tmp_path, capsys):
