@@ -840,7 +840,7 @@ def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_r
         if key in _LOOPS:
             return _LOOPS[key]
         py_kernel = None if external else getattr(kernel, "py_func", kernel)
-        graph = {reference_kernel, channel_kernel, actuators_step, actuator_step, measure, water_velocity}
+        graph = {reference_kernel, channel_kernel, actuators_step, actuator_step, measure} | set(_call_graph(water_velocity))
         if not external:
             graph |= set(_call_graph(py_kernel))
         for f in plant_funcs:

@@ -66,6 +66,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from bench.scenarios.operation import Noise
+from plants.base import current_in_body
 
 __all__ = [
     "NOISE_DOMAIN",
@@ -141,8 +142,8 @@ def water_velocity(psi, u, v, c_x, c_y):
     heading (rad): what a DVL's water track measures (before its noise), given to a law that declares
     ``velocity = "water"`` (:class:`bench.control.Information`) in the slots of ``u, v``.
     """
-    c, s = np.cos(psi), np.sin(psi)
-    return u - (c * c_x + s * c_y), v - (-s * c_x + c * c_y)
+    u_c, v_c, _, _ = current_in_body(np.cos(psi), np.sin(psi), 0.0, c_x, c_y, 0.0, 0.0)
+    return u - u_c, v - v_c
 
 
 def measure(x, y, psi, u, v, r, n_x, n_y, n_psi, n_u, n_v, n_r):
