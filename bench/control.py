@@ -24,10 +24,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from plants.remus import PAPER, RemusParams
+from bench.plants.remus import PAPER, RemusParams
 
 __all__ = ["ControlOutput", "Controller", "INFORMATION_FIELDS", "Information", "KnownCurrent", "RunContext",
-           "cache_dir", "check_controller", "kernel_arity", "validate_gains"]
+           "Tunable", "cache_dir", "check_controller", "check_tunable", "kernel_arity", "tunable_gains",
+           "validate_gains"]
 
 
 def cache_dir() -> Path:
@@ -58,6 +59,84 @@ def validate_gains(gains: Any, positive: bool = False) -> None:
         ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
         if not ok or value < 0 or (positive and value == 0):
             raise ValueError(f"gain '{f.name}': found {value!r}, expected {expected}")
+
+
+@dataclass(frozen=True)
+class Tunable:
+    """The search range of one tunable gain (:attr:`Controller.tunable`; ``bench tune``, ``docs/tuning.md``).
+
+    ``low <= g <= high`` in the gain's own unit; ``log``: searched on a log
+    scale (a scale parameter: a gain, a weight, a bandwidth; needs
+    ``low > 0``), else linearly (a gain that may be 0, an offset); ``integer``:
+    whole numbers only. :func:`check_tunable` (run by :func:`check_controller`)
+    checks a law's declarations.
+    """
+
+    low: float
+    high: float
+    log: bool = True
+    integer: bool = False
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"low": float(self.low), "high": float(self.high), "log": bool(self.log), "integer": bool(self.integer)}
+
+
+def tunable_gains(cls: type) -> dict[str, Tunable]:
+    """The gains ``bench tune`` searches for the law ``cls`` (a class or an instance), name -> :class:`Tunable`.
+
+    The law's declared :attr:`Controller.tunable` when it has one; else derived
+    from its gains dataclass: every real (not whole-number, not boolean) field
+    whose default ``g0`` is positive, on ``[g0 / 10, 10 g0]``, log scale. A law
+    without a gains dataclass has nothing to tune (an empty dict).
+    """
+    cls = cls if isinstance(cls, type) else type(cls)
+    declared = getattr(cls, "tunable", None)
+    if declared is not None:
+        return dict(declared)
+    G = getattr(cls, "Gains", None)
+    if G is None or not is_dataclass(G):
+        return {}
+    out = {}
+    for f in fields(G):
+        g0 = getattr(G(), f.name)
+        if type(g0) is float and math.isfinite(g0) and g0 > 0:
+            out[f.name] = Tunable(g0 / 10.0, g0 * 10.0, log=True)
+    return out
+
+
+def check_tunable(cls: type) -> None:
+    """Check a law's :attr:`Controller.tunable`: raises ``AssertionError``, one line naming the gain.
+
+    Each name is a field of the law's gains dataclass; each value a
+    :class:`Tunable` with finite ``low < high``, ``low > 0`` on a log scale and
+    whole-number bounds when ``integer``.
+    """
+    cls = cls if isinstance(cls, type) else type(cls)
+    declared = getattr(cls, "tunable", None)
+    if declared is None:
+        return
+    if not isinstance(declared, Mapping):
+        raise AssertionError(f"tunable: found {declared!r}, expected a dict of gain name -> bench.control.Tunable")
+    G = getattr(cls, "Gains", None)
+    known = [f.name for f in fields(G)] if G is not None and is_dataclass(G) else []
+    for name, t in declared.items():
+        if name not in known:
+            raise AssertionError(f"tunable '{name}': not among the gains of '{cls.name}', expected one of: "
+                                 f"{', '.join(known) or '(none: no Gains dataclass)'}")
+        if not isinstance(t, Tunable):
+            raise AssertionError(f"tunable '{name}': found {t!r}, expected a bench.control.Tunable(low, high, log, "
+                                 "integer)")
+        ok = all(not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in (t.low, t.high))
+        if not ok:
+            raise AssertionError(f"tunable '{name}': found low = {t.low!r}, high = {t.high!r}, expected finite numbers")
+        if t.low >= t.high:
+            raise AssertionError(f"tunable '{name}': found low = {t.low!r} >= high = {t.high!r}, expected low < high")
+        if t.log and t.low <= 0:
+            raise AssertionError(f"tunable '{name}': found low = {t.low!r} on a log scale, expected low > 0 "
+                                 "(or log=False)")
+        if t.integer and (t.low != int(t.low) or t.high != int(t.high)):
+            raise AssertionError(f"tunable '{name}': found low = {t.low!r}, high = {t.high!r} with integer=True, "
+                                 "expected whole-number bounds")
 
 
 #: The values each field of :class:`Information` accepts (``preview``: a finite number of seconds, >= 0).
@@ -155,7 +234,7 @@ class KnownCurrent:
 class RunContext:
     """What the harness tells a law about the batch it is about to run (:meth:`Controller.prepare`).
 
-    ``plant`` is the :class:`plants.base.Plant` the batch runs on and
+    ``plant`` is the :class:`bench.plants.base.Plant` the batch runs on and
     ``params`` its parameter set of each element (the *true* plant: a law that
     designs on its nominal ``model`` must not read it; a law that declares
     ``information.model == "plant"`` designs on the plant it is given);
@@ -200,6 +279,9 @@ class Controller:
     #: ``sample_period / control_period`` control periods (a whole number), holds its output in between and
     #: advances its integrators by forward Euler over ``sample_period``.
     sample_period: float | None = None
+    #: Whether a suite that lists no controllers ("every registered law") takes this law. False for a law that
+    #: is nothing without a file its gains name (``policy``: a trained policy); it runs where it is named.
+    every_suite: ClassVar[bool] = True
     #: What the law knows (:class:`Information`). The default claims least: it designs on its nominal ``model``
     #: (a parameter set of the paper's 3-DOF form, whatever plant it runs on), measures the velocity over ground,
     #: does not know the current and reads no preview of the reference. A law that designs on the plant it is
@@ -208,6 +290,11 @@ class Controller:
     #: perturbed ``params``). Every run's logged configuration stores it (:meth:`config`).
     information: ClassVar[Information] = Information(model="nominal", velocity="ground", current="unknown",
                                                      preview=0.0)
+    #: The gains ``bench tune`` searches (gain name -> :class:`Tunable`: bounds, log or linear scale, integer or
+    #: real), or None: every positive real default ``g0`` of :attr:`Gains` on ``[g0 / 10, 10 g0]``, log scale
+    #: (:func:`tunable_gains`). Declare it to leave out what is not a gain (a limit, a numerical guard, a
+    #: whole-number option) and to give bounds with reasons; :func:`check_controller` checks it.
+    tunable: ClassVar[dict[str, Tunable] | None] = None
 
     def __init__(self, model: RemusParams = PAPER, gains: Any = None, **overrides: float):
         self.model = model
@@ -302,7 +389,8 @@ def kernel_arity(controller: Controller) -> int:
 def check_controller(controller: Controller, batch: int = 3, context: RunContext | None = None) -> None:
     """Conformance check for plugin authors: raises ``AssertionError`` on a defect.
 
-    The law declares its :attr:`~Controller.information` (an :class:`Information`);
+    The law's :attr:`~Controller.tunable` names its gains with valid bounds
+    (:func:`check_tunable`); it declares its :attr:`~Controller.information` (an :class:`Information`);
     reset is idempotent; a kernel returns ``(tau_u, tau_r, *z_dot, *signals,
     singular)``, ``2 + n_states + n_signals + 1`` values (a wrong count is one
     line naming both counts); outputs are finite and of the right shapes, and
@@ -310,6 +398,7 @@ def check_controller(controller: Controller, batch: int = 3, context: RunContext
     ``bench run`` runs it on every law before simulating, with the run's
     ``context`` (:meth:`Controller.prepare` is called with it first).
     """
+    check_tunable(type(controller))
     info = getattr(controller, "information", None)
     if not isinstance(info, Information):
         raise AssertionError(f"information: found {info!r}, expected a bench.control.Information (model, velocity, "

@@ -46,3 +46,16 @@ def counted(n: int, noun: str) -> str:
 def input_errors() -> tuple[type[BaseException], ...]:
     """Every exception type that means bad input (the CLI's exit status 2)."""
     return (InputError,)
+
+
+def one_line_warnings() -> None:
+    """Show a library warning (numba's fall-back to the numpy engine) as one line, ``bench: warning: ...``, not
+    in Python's format (file, line number, category and the source line): in the command's process and in
+    every worker process of a sweep (their initializer)."""
+    import sys
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"bench: warning: {message}", file=file or sys.stderr)
+
+    warnings.showwarning = show

@@ -89,7 +89,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from bench.control import Controller, Information, validate_gains
+from bench.control import Controller, Information, Tunable, validate_gains
 from bench.registry import controllers
 
 __all__ = ["BacksteppingController", "BacksteppingGains", "backstepping_law", "reversing_speed"]
@@ -228,6 +228,17 @@ class BacksteppingController(Controller):
     signal_units = {"u_d": "m/s", "v_d": "m/s", "e_u": "m/s", "e_v": "m/s", "e_1": "m", "e_2": "m",
                     "alpha_r": "rad/s", "z2": "rad/s", "b_2": "m/s", "V": "m^2/s^2 (mixed: see (B8))"}
     Gains = BacksteppingGains
+    #: ``bench tune``'s search (docs/tuning.md): each range holds PEERS.md's value and the REMUS scale's
+    #: (datasets/gains/backstepping-remus.toml). Not tuned: b_min (a numerical guard).
+    tunable = {
+        "k_e": Tunable(0.05, 10.0),  # 1/s: default 1, REMUS 0.4
+        "c_e": Tunable(0.005, 10.0),  # 1/s^2: default 1, REMUS 0.08
+        "k_phi1": Tunable(0.1, 20.0),  # 1/s: default 2, REMUS 0.8
+        "k_phi2": Tunable(0.1, 20.0),  # 1/s: as k_phi1
+        "k_z": Tunable(0.2, 50.0),  # 1/s: default 5, REMUS 1.5
+        "delta_1": Tunable(-1.0, -0.01, log=False),  # m: must stay < 0 (B10); default -0.05, REMUS -0.2
+        "k_i": Tunable(0.0, 1.0, log=False),  # 1/s^2: linear, 0 (Aguiar and Hespanha) included; REMUS 0.08
+    }
 
     kernel = staticmethod(backstepping_law)
 

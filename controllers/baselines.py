@@ -18,7 +18,7 @@ eq (7), Ashrafiuon     ``x_d'``             ``y_d'``
 eq (9), corrected      ``x_d' - k x_e``     ``y_d' - k y_e``
 =====================  ===================  ===================
 
-Both reuse :func:`controllers.smc.smc_law` (its linear kinematic layer,
+Both reuse :func:`bench.controllers.smc.smc_law` (its linear kinematic layer,
 ``saturated = 0``, with ``k = 0`` for eq (7)); no part of the law is copied
 here. Each has its own frozen gains dataclass holding exactly the gains its
 law uses, so the logged configuration shows nothing the law ignores.
@@ -28,9 +28,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from bench.control import Information, validate_gains
+from bench.control import Information, Tunable, validate_gains
 from bench.registry import controllers
-from controllers.smc import SlidingModeController, SMCGains
+from bench.controllers.smc import SlidingModeController, SMCGains
 
 __all__ = ["AshrafiuonGains", "AshrafiuonSMC", "CorrectedGains", "CorrectedSMC", "DynamicLayerGains"]
 
@@ -76,6 +76,20 @@ class CorrectedGains(DynamicLayerGains):
     k: float = SMCGains.k_x  #: position gain of eq (9) (1/s); = k_x, the paper gives none
 
 
+#: ``bench tune``'s ranges of the dynamic layer (16)-(24), the paper SMC's (:attr:`bench.controllers.smc.PaperSMC.tunable`:
+#: each holds the paper's value and the REMUS scale's, datasets/gains/smc-*-remus.toml); b_min is not tuned.
+DYNAMIC_LAYER_TUNABLE = {
+    "lambda_1": Tunable(0.03, 20.0),  # 1/s: paper 2, REMUS 0.3
+    "lambda_2": Tunable(0.05, 50.0),  # 1/s^2: paper 7, REMUS 0.5
+    "lambda_3": Tunable(0.1, 50.0),  # 1/s: paper 8, REMUS 1.4
+    "k_1": Tunable(0.0, 5.0, log=False),  # 1/s: linear, the paper's 0 included (REMUS 0.5)
+    "k_2": Tunable(0.0, 5.0, log=False),  # 1/s: linear, the paper's 0 included (REMUS 1.0)
+    "W_1": Tunable(0.005, 5.0),  # m/s^2: paper 0.5, REMUS 0.05
+    "W_2": Tunable(0.01, 30.0),  # m/s^3: paper 3, REMUS 0.1
+    "gamma": Tunable(0.5, 100.0),  # boundary-layer slope: paper 10, REMUS 5
+}
+
+
 class _LinearLayerSMC(SlidingModeController):
     """The dynamic layer (16)-(24) under the linear kinematic layer of eq (9)."""
 
@@ -107,6 +121,7 @@ class AshrafiuonSMC(_LinearLayerSMC):
     equations = "eqs (7), (16)-(24)"
     information = Information(model="nominal", velocity="ground", current="unknown", preview=0.0)
     Gains = AshrafiuonGains
+    tunable = dict(DYNAMIC_LAYER_TUNABLE)  # eq (7) has no position gain: the dynamic layer only
 
     def position_gain(self) -> float:
         return 0.0
@@ -126,6 +141,8 @@ class CorrectedSMC(_LinearLayerSMC):
     equations = "eqs (9), (16)-(24)"
     information = Information(model="nominal", velocity="ground", current="unknown", preview=0.0)
     Gains = CorrectedGains
+    #: eq (9)'s k (1/s): paper-scale 0.5, REMUS 0.125; above 5 it outruns a 20 Hz loop
+    tunable = {"k": Tunable(0.02, 5.0), **DYNAMIC_LAYER_TUNABLE}
 
     def position_gain(self) -> float:
         return self.gains.k

@@ -102,7 +102,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.control import Controller, Information, validate_gains
+from bench.control import Controller, Information, Tunable, validate_gains
 from bench.registry import controllers
 
 __all__ = ["LOSController", "LOSGains", "los_law"]
@@ -226,6 +226,22 @@ class LOSController(Controller):
     signal_units = {"u_d": "m/s", "e_u": "m/s", "psi_d": "rad", "e_psi": "rad", "r_d": "rad/s", "e_s": "m",
                     "e_n": "m", "beta_hat": "rad", "crab": "rad"}
     Gains = LOSGains
+    #: ``bench tune``'s search (docs/tuning.md): each range holds the paper scale's value and the REMUS scale's
+    #: (datasets/gains/los-paper.toml, los-remus.toml). Not tuned: U_a, U_max, tau_r_max, tau_u_max (the
+    #: vehicle's speed and actuator limits, not gains), I_r, m_u (inertia scales that multiply the loop gains
+    #: already searched), crab_feedforward (a 0/1 switch), u_crab_min, speed_min (numerical guards).
+    tunable = {
+        "Delta": Tunable(0.2, 50.0),  # m: look-ahead, paper 1, REMUS 10 (a few vehicle lengths)
+        "gamma_h": Tunable(1e-4, 5.0),  # rad/(m s): ALOS adaptation, paper 0.5, REMUS 0.004
+        "k_U": Tunable(0.02, 5.0),  # 1/s: along-track gain, paper 1, REMUS 0.2
+        "omega_d": Tunable(0.1, 20.0),  # rad/s: reference model, paper 4, REMUS 0.5
+        "zeta_d": Tunable(0.4, 2.0, log=False),  # 1: damping, 1 in both; under 0.4 the reference overshoots
+        "omega_psi": Tunable(0.3, 30.0),  # rad/s: heading loop, paper 12, REMUS 1.5
+        "zeta_psi": Tunable(0.4, 2.0, log=False),  # 1: as zeta_d
+        "k_i_psi": Tunable(0.01, 1000.0),  # 1/s^3: paper 172.8, REMUS 0.3375 (omega_psi^3 / 10 in both)
+        "k_u": Tunable(0.1, 20.0),  # 1/s: speed PI, paper 5, REMUS 1
+        "k_ui": Tunable(0.01, 20.0),  # 1/s^2: paper 4, REMUS 0.3
+    }
 
     kernel = staticmethod(los_law)
 

@@ -1,9 +1,9 @@
-"""LQI: the LQR of :mod:`controllers.lqr` with integral action on the path-frame position errors.
+"""LQI: the LQR of :mod:`bench.controllers.lqr` with integral action on the path-frame position errors.
 
 References
 ----------
 The error system, trim, linearisation, gain schedule and design cache are
-:mod:`controllers.lqr`'s (imported, not copied): path-frame errors of eqs (1),
+:mod:`bench.controllers.lqr`'s (imported, not copied): path-frame errors of eqs (1),
 (2) about the reference's trim. Integral action: B. D. O. Anderson and J. B.
 Moore, *Optimal Control: Linear Quadratic Methods*, 1990, section 10.1 (the
 LQR on the plant augmented with the integrals of the regulated outputs);
@@ -16,7 +16,7 @@ ch. 3.
 Law
 ---
 Integrator states ``z = (z_s, z_n)`` (m s), the integrals of the along-track
-and cross-track errors ``e_s``, ``e_n`` of :func:`controllers.lqr.lqr_fixed`.
+and cross-track errors ``e_s``, ``e_n`` of :func:`bench.controllers.lqr.lqr_fixed`.
 About the trim ``(u_0, v_0, r_0, theta_0, tau_u0, tau_r0)`` of the
 reference's motion, with ``e = (e_s, e_n, e_psi, e_u, e_v, e_r)``::
 
@@ -24,7 +24,7 @@ reference's motion, with ``e = (e_s, e_n, e_psi, e_u, e_v, e_r)``::
     z' = g(e, z) (e_s, e_n)                                            (LQI 2)
 
 ``[K_x K_z]`` (2 x 8) is :func:`control.lqr` on the linearised error system
-``(A, B)`` of :func:`controllers.lqr.error_system` augmented with ``z' = C e``,
+``(A, B)`` of :func:`bench.controllers.lqr.error_system` augmented with ``z' = C e``,
 ``C = [I_2 0]`` (``integral_action=C``), with ``Q = diag(1/e_max^2, 1/z_max^2)``
 and ``R = diag(1/tau_max^2)`` (Bryson). At an equilibrium of the closed loop
 under a constant disturbance (eq 37) ``z' = 0`` forces ``e_s = e_n = 0``: the
@@ -86,8 +86,8 @@ off). lqr's own position maxima (1 m, 0.5 m) with the default integrals
 leave 5.6 mm on the offset line. REMUS-scale gains:
 ``datasets/gains/lqi-remus.toml``.
 
-Gain schedule: as the LQR's (:func:`controllers.lqr.reference_schedule`):
-``K_x`` and the trim through :func:`controllers.lqr.lqr_law`, ``K_z``
+Gain schedule: as the LQR's (:func:`bench.controllers.lqr.reference_schedule`):
+``K_x`` and the trim through :func:`bench.controllers.lqr.lqr_law`, ``K_z``
 interpolated by the same hats in the reference's curvature.
 
 Information: ``model = "nominal"`` (the suite's design model), velocity over
@@ -101,9 +101,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from bench.control import Information
+from bench.control import Information, Tunable
 from bench.registry import controllers
-from controllers.lqr import (
+from bench.controllers.lqr import (
     _Q_FIELDS,
     ERROR_NAMES,
     SCHEDULE_POINTS,
@@ -117,15 +117,15 @@ from controllers.lqr import (
     find_trim,
     lqr_law,
 )
-from plants.remus import PAPER, RemusParams
+from bench.plants.remus import PAPER, RemusParams
 
 __all__ = ["INTEGRAL_NAMES", "LQIController", "LQIDesign", "LQIGains", "cached_lqi_design", "design_lqi",
            "lqi_cache_key", "lqi_law"]
 
 #: The integrator states, the columns of ``K_z``.
 INTEGRAL_NAMES = ("z_s", "z_n")
-#: Arguments of :func:`lqi_law` before :func:`controllers.lqr.lqr_law`'s: ``e_int``, ``z_lim`` and the
-#: integral gains ``K_z`` at each of :data:`controllers.lqr.SCHEDULE_POINTS` grid points (4 each).
+#: Arguments of :func:`lqi_law` before :func:`bench.controllers.lqr.lqr_law`'s: ``e_int``, ``z_lim`` and the
+#: integral gains ``K_z`` at each of :data:`bench.controllers.lqr.SCHEDULE_POINTS` grid points (4 each).
 N_PREFIX = 2 + 4 * SCHEDULE_POINTS
 if N_PREFIX != 30:  # pragma: no cover - the literal slice in lqi_law (numba slices tuples by constants)
     raise ImportError(f"lqi: N_PREFIX is {N_PREFIX}, expected 30 (update lqi_law's a[30:])")
@@ -139,7 +139,7 @@ def lqi_law(x, y, psi, u, v, r, z_s, z_n, x_d, y_d, x_d1, y_d1, x_d2, y_d2, x_d3
 
     ``a`` = ``(e_int, z_lim, K_z at each grid point (k_us, k_un, k_rs, k_rn) x 7, *b)``: the band (m),
     the clamp (m s), the integral gains (N/(m s), N m/(m s)), then ``b``, the arguments of
-    :func:`controllers.lqr.lqr_law` (one design of 18 numbers: only the first ``K_z`` is read; or a
+    :func:`bench.controllers.lqr.lqr_law` (one design of 18 numbers: only the first ``K_z`` is read; or a
     schedule of ``1 + 19 n``, ``n = 7``: ``K_z`` is interpolated on its curvature grid as the trim and ``K_x``
     are). Returns ``(tau_u, tau_r, z_s', z_n', u_d, v_d, e_u, e_v, e_s, e_n, e_psi, e_r, singular)``.
     """
@@ -186,14 +186,14 @@ class LQIGains(LQRGains):
 
     @property
     def Q(self) -> np.ndarray:
-        """(8, 8) weight of ``(e, z)`` (1/unit^2), order of :data:`controllers.lqr.ERROR_NAMES`, ``z_s, z_n``."""
+        """(8, 8) weight of ``(e, z)`` (1/unit^2), order of :data:`bench.controllers.lqr.ERROR_NAMES`, ``z_s, z_n``."""
         m = np.array([getattr(self, f) for f in _Q_FIELDS] + [self.z_s_max, self.z_n_max])
         return np.diag(1.0 / m**2)
 
 
 @dataclass(frozen=True)
 class LQIDesign(LQRDesign):
-    """An :class:`controllers.lqr.LQRDesign` whose ``K`` (2 x 8) and ``poles`` (8) are the augmented system's."""
+    """An :class:`bench.controllers.lqr.LQRDesign` whose ``K`` (2 x 8) and ``poles`` (8) are the augmented system's."""
 
     @property
     def K_z(self) -> np.ndarray:
@@ -201,7 +201,7 @@ class LQIDesign(LQRDesign):
         return self.K[:, 6:]
 
     def kernel_args(self) -> np.ndarray:
-        """The 18 arguments of :func:`controllers.lqr.lqr_law` (the trim and ``K_x``)."""
+        """The 18 arguments of :func:`bench.controllers.lqr.lqr_law` (the trim and ``K_x``)."""
         t = self.trim
         return np.array([t["u_0"], t["v_0"], t["r_0"], t["theta_0"], t["tau_u0"], t["tau_r0"],
                          *self.K[0, :6], *self.K[1, :6]])
@@ -212,7 +212,7 @@ class LQIDesign(LQRDesign):
 
 def design_lqi(speed: float, turn_rate: float, model: RemusParams = PAPER, gains: LQIGains = LQIGains()) -> LQIDesign:
     """The LQI design about the trim at ``speed`` (m/s), ``turn_rate`` (rad/s): :func:`control.lqr` with
-    ``integral_action`` on ``e_s``, ``e_n`` of the linearised :func:`controllers.lqr.error_system`."""
+    ``integral_action`` on ``e_s``, ``e_n`` of the linearised :func:`bench.controllers.lqr.error_system`."""
     import control
 
     sys = error_system(speed, turn_rate, model)
@@ -225,7 +225,7 @@ def design_lqi(speed: float, turn_rate: float, model: RemusParams = PAPER, gains
 
 
 def lqi_cache_key(speed: float, turn_rate: float, model: Any, gains: LQIGains) -> str:
-    """:func:`controllers.lqr.design_cache_key` (its sources, model, gains, ``V``, ``omega``) and this module's
+    """:func:`bench.controllers.lqr.design_cache_key` (its sources, model, gains, ``V``, ``omega``) and this module's
     source: an LQI design's key, never an LQR design's."""
     import hashlib
     from pathlib import Path
@@ -237,7 +237,7 @@ def lqi_cache_key(speed: float, turn_rate: float, model: Any, gains: LQIGains) -
 
 def cached_lqi_design(speed: float, turn_rate: float, model: RemusParams = PAPER,
                       gains: LQIGains = LQIGains()) -> LQIDesign:
-    """:func:`design_lqi`, cached on disk as the LQR's designs are (:func:`controllers.lqr.cache_design`)."""
+    """:func:`design_lqi`, cached on disk as the LQR's designs are (:func:`bench.controllers.lqr.cache_design`)."""
     d = cache_design(lqi_cache_key(speed, turn_rate, model, gains),
                      lambda: design_lqi(speed, turn_rate, model=model, gains=gains))
     return d if isinstance(d, LQIDesign) else LQIDesign(**{f.name: getattr(d, f.name) for f in fields(d)})
@@ -255,6 +255,16 @@ class LQIController(LQRController):
     equations = "eqs (1), (2) in path-frame errors, linearised about the trim; LQI (LQI 1)-(LQI 2), Bryson weights"
     state_names = INTEGRAL_NAMES
     Gains = LQIGains
+    #: ``bench tune``'s search: the LQR's Q maxima (:attr:`bench.controllers.lqr.LQRController.tunable`, R fixed at the
+    #: actuators' reach), the integrals' maxima and the anti-windup's band and clamp (REMUS: 3 m and 50 m s,
+    #: datasets/gains/lqi-remus.toml), log scale.
+    tunable = {
+        **LQRController.tunable,
+        "z_s_max": Tunable(0.1, 50.0),  # m s: default 1.5
+        "z_n_max": Tunable(0.1, 50.0),  # m s: default 1.5
+        "e_int": Tunable(0.05, 20.0),  # m: integration band, default 0.3, REMUS 3
+        "z_lim": Tunable(0.5, 200.0),  # m s: integral clamp, default 3, REMUS 50
+    }
     kernel = staticmethod(lqi_law)
     n_kernel_args: ClassVar[int] = N_PREFIX + 18
     q_fields: ClassVar[tuple[str, ...]] = (*_Q_FIELDS, "z_s_max", "z_n_max")
@@ -265,7 +275,7 @@ class LQIController(LQRController):
         return cached_lqi_design(V, omega, model=self._design_model, gains=self.gains)
 
     def design(self, references: np.ndarray) -> None:
-        """The LQR's designs (:meth:`controllers.lqr.LQRController.design`), then the anti-windup and ``K_z``
+        """The LQR's designs (:meth:`bench.controllers.lqr.LQRController.design`), then the anti-windup and ``K_z``
         rows before them (per element: its design's ``K_z`` at each grid point)."""
         super().design(references)
         inner = super().kernel_args()

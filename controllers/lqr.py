@@ -19,7 +19,7 @@ Our references are lines and circles: the reference moves at a constant speed
 (the *path frame*) the tracking-error dynamics are time invariant::
 
     e_s   =  cos(chi_d) x_e + sin(chi_d) y_e            along-track error (m)
-    e_n   = -sin(chi_d) x_e + cos(chi_d) y_e            cross-track error (m, left positive)
+    e_n   = -sin(chi_d) x_e + cos(chi_d) y_e            cross-track error (m, starboard positive in NED)
     theta = psi - chi_d                                  heading relative to the path (rad)
 
     e_s'   = u cos(theta) - v sin(theta) - V + omega e_n      eq (1) turned by -chi_d
@@ -28,7 +28,7 @@ Our references are lines and circles: the reference moves at a constant speed
     u', v', r'                                                eq (2), sway unactuated
 
 (:func:`error_dynamics`, built on the plant's python-control system
-:func:`plants.remus.as_iosys`: its update function evaluated at ``psi = theta``,
+:func:`bench.plants.remus.as_iosys`: its update function evaluated at ``psi = theta``,
 so the velocities are the plant's own and there is one plant definition).
 
 Trim
@@ -99,7 +99,7 @@ lateral loop designed at 1 m/s (whose Munk moment ``a_12 u v`` grows with
 ones (3-10 m s) do not converge within 30 s. The LQR is therefore a pure
 state feedback; its bounded steady offset under the constant disturbance
 (~0.2 m) is a documented property of this baseline. The law with integral
-action and anti-windup is ``lqi`` (:mod:`controllers.lqi`).
+action and anti-windup is ``lqi`` (:mod:`bench.controllers.lqi`).
 
 Information: the design model, or the plant (``lqr-plant``)
 -----------------------------------------------------------
@@ -152,10 +152,10 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from bench.control import Controller, Information
+from bench.control import Controller, Information, Tunable
 from bench.registry import controllers
 from bench.scenarios import reference_kernel
-from plants.remus import PAPER, RemusParams, as_iosys, iosys_updfcn
+from bench.plants.remus import PAPER, RemusParams, as_iosys, iosys_updfcn
 
 if TYPE_CHECKING:
     import control
@@ -215,7 +215,7 @@ def lqr_fixed(x, y, psi, u, v, r,
     x_e = x - x_d
     y_e = y - y_d
     e_s = c * x_e + s * y_e  # along-track (m)
-    e_n = -s * x_e + c * y_e  # cross-track (m), left of the path positive
+    e_n = -s * x_e + c * y_e  # cross-track (m), starboard of the path positive (NED: x north, y east)
     a = psi - chi - theta_0  # psi - psi_d
     e_psi = np.arctan2(np.sin(a), np.cos(a))  # wrapped to (-pi, pi]
     e_u = u - u_0
@@ -282,7 +282,7 @@ def error_dynamics(t, xi, tau, params: dict[str, Any]) -> np.ndarray:
     ``xi = (e_s, e_n, theta, u, v, r)`` (m, m, rad, m/s, m/s, rad/s) with
     ``theta = psi - chi_d``; ``tau = (tau_u, tau_r)`` (N, N m); ``params``
     holds ``speed`` ``V`` (m/s), ``turn_rate`` ``omega`` (rad/s) and the
-    plant's parameters, the ``params`` of :func:`plants.remus.as_iosys`
+    plant's parameters, the ``params`` of :func:`bench.plants.remus.as_iosys`
     (one flat dict, as python-control passes to interconnected systems).
     """
     e_s, e_n, theta, u, v, r = xi
@@ -304,7 +304,7 @@ def error_dynamics(t, xi, tau, params: dict[str, Any]) -> np.ndarray:
 def error_system(speed: float, turn_rate: float, model: RemusParams = PAPER) -> control.NonlinearIOSystem:
     """:func:`error_dynamics` as a :func:`control.nlsys`, for a reference at ``speed`` (m/s), ``turn_rate`` (rad/s).
 
-    Built on the plant's system :func:`plants.remus.as_iosys` (``model``):
+    Built on the plant's system :func:`bench.plants.remus.as_iosys` (``model``):
     its update function and its parameters, plus the reference's motion.
     """
     import control  # here, not at module import: python-control (and scipy.signal) take ~1 s to import
@@ -319,10 +319,10 @@ def error_system(speed: float, turn_rate: float, model: RemusParams = PAPER) -> 
 
 
 def plant_error_dynamics(t, xi, tau, params: dict[str, Any]) -> np.ndarray:
-    """:func:`error_dynamics` on any plant of :mod:`plants.base` driven through its allocation.
+    """:func:`error_dynamics` on any plant of :mod:`bench.plants.base` driven through its allocation.
 
     ``params`` holds ``speed``, ``turn_rate``, ``plant`` (a
-    :class:`plants.base.Plant`) and ``coefficients`` (its parameter set's).
+    :class:`bench.plants.base.Plant`) and ``coefficients`` (its parameter set's).
     The input is the law's command ``tau = (tau_u, tau_r)`` (N, N m), turned
     into the plant's inputs by ``plant.allocate`` at the surge speed (the
     composite the law actually drives), in still water.
@@ -373,7 +373,9 @@ def find_trim(sys: control.NonlinearIOSystem) -> tuple[np.ndarray, np.ndarray]:
                                       root_kwargs={"options": {"xtol": 1e-13}})
     states, inputs, result = op.states, op.inputs, op.result
     residual = float(np.max(np.abs(_dynamics(sys.params)(0.0, states, inputs, sys.params))))
-    if not result.success or not residual < 1e-10 or not states[3] > 0:
+    # (a solver that stalls at a residual below 1e-12 has found the trim: a plant through a propeller map's
+    # exact inverse, issue 21, carries rounding that keeps it from meeting xtol)
+    if not (result.success or residual < 1e-12) or not residual < 1e-10 or not states[3] > 0:
         raise RuntimeError(
             f"lqr: no forward trim for speed {V:g} m/s, turn rate {omega:g} rad/s "
             f"(solver: {result.message}; residual {residual:.3g}; u_0 = {states[3]:.3g} m/s)")
@@ -487,10 +489,10 @@ def design_cache_key(speed: float, turn_rate: float, model: Any, gains: LQRGains
     from importlib import metadata
     from pathlib import Path
 
-    import plants.remus
+    import bench.plants.remus
 
     h = hashlib.sha256()
-    sources = [__file__, plants.remus.__file__]
+    sources = [__file__, bench.plants.remus.__file__]
     if plant is not None:  # the plant's own kernels (their module's source) decide its trim and linearisation
         for fn in (plant.kernel, plant.allocate, plant.forces):
             if fn is not None:
@@ -660,6 +662,18 @@ class LQRController(Controller):
     signal_units = {"u_d": "m/s", "v_d": "m/s", "e_u": "m/s", "e_v": "m/s", "e_s": "m", "e_n": "m",
                     "e_psi": "rad", "e_r": "rad/s"}
     Gains = LQRGains
+    #: ``bench tune``'s search (docs/tuning.md): the six Bryson maxima of Q, log scale. Not tuned: tau_u_max,
+    #: tau_r_max: K depends on Q relative to R only (scaling both leaves it unchanged), so R stays at the
+    #: actuators' reach (the suite's gains file) and Q alone spans every design. Ranges hold the defaults and
+    #: the LQI's doubled position maxima.
+    tunable = {
+        "e_s_max": Tunable(0.05, 20.0),  # m: default 1
+        "e_n_max": Tunable(0.02, 10.0),  # m: default 0.5
+        "e_psi_max": Tunable(0.02, 3.0),  # rad: default 0.5; above ~pi the weight means nothing
+        "e_u_max": Tunable(0.02, 5.0),  # m/s: default 0.5
+        "e_v_max": Tunable(0.02, 5.0),  # m/s: default 0.5
+        "e_r_max": Tunable(0.02, 5.0),  # rad/s: default 0.5
+    }
 
     kernel = staticmethod(lqr_law)
     #: Kernel arguments of one design (:meth:`LQRDesign.kernel_args`); the fields behind ``Q_diag``, ``R_diag``.

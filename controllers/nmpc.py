@@ -13,7 +13,7 @@ current: hydrodynamics through the water, kinematics over ground).
 J. A. E. Andersson et al., "CasADi", Math. Prog. Comp. 11, 2019 (the model, its
 derivatives, the generated C). T. I. Fossen, MSS ``exOptimalTrajectoryCasadi.py``.
 ``../shared/docs/PEERS.md`` section 3. The labels (M1)-(M8) are this module's
-(``docs/peers.md`` writes them out); (E1)-(E4) are :mod:`controllers.nmpc_estimator`'s.
+(``docs/peers.md`` writes them out); (E1)-(E4) are :mod:`bench.controllers.nmpc_estimator`'s.
 
 Every ``sample_period`` (default 50 ms) the EKF (E3) updates the estimate
 ``(xhat, dhat)`` of the state and of the disturbance ``d = (c_x, c_y, d_u, d_r)``
@@ -48,257 +48,59 @@ moment is reported (``config()["trim"]``), not refused. Every sample logs
 
 Solver (M6): Gauss-Newton SQP; each iteration linearises every interval,
 condenses the states out (``dx = Gamma dtau + gamma``) and solves the dense QP
-in ``dtau`` (2N) with the Hessian ``J^T J``: Cholesky without limits, CasADi's
-``qpoases`` with them; up to ``max_iter`` iterations (until ``max |dtau| <
-step_tol``). Warm start (M7): the previous solution shifted by the elapsed time.
+in ``dtau`` (2N) with the Hessian ``J^T J`` and the rows (M4)-(M5); up to
+``max_iter`` iterations (until ``max |dtau| < step_tol``). Warm start (M7): the
+previous solution shifted by the elapsed time.
 
-On a plant behind an allocation (``remus-prestero``, :mod:`plants.base`) the
+On a plant behind an allocation (``remus-prestero``, :mod:`bench.plants.base`) the
 actuator set bounds thrust and rudder angle: (M4)-(M5) are the force and moment
 they give (``plant.forces``, default parameters) at the estimated surge through
 the water ``u_water = u - (cos psi c_x + sin psi c_y)``, held along the horizon.
 The command is the first input, clipped to (M4)-(M5). A failed QP sends the
 shifted plan's first input (status 2); ``max_failures`` in a row: ``singular``.
 
-Generated code: the condensed QP's function, CasADi-generated C compiled into
-``<cache>/nmpc/<key>/nmpc_qp.so`` (``ctypes``); ``<key>`` hashes this module's
-source, the model's coefficients, ``N`` and ``T_s`` (weights and ``dhat`` are
-run-time parameters). Without a C compiler: CasADi's VM (``backend = "casadi"``).
+Two solvers of (M6), one formulation (``NMPCController(solver=...)``, default
+:data:`SOLVER`, ``$AUV_BENCH_NMPC_SOLVER``): ``"compiled"``
+(:mod:`bench.controllers.nmpc_solver`: linearisation, condensing and a Goldfarb-Idnani QP
+written in numba, every due element of the batch solved in one compiled call per
+sample, no Python per problem) and ``"qpoases"``, the reference it replaced and
+agrees with to the solvers' tolerance (per element from Python:
+:mod:`bench.controllers.nmpc_codegen`'s CasADi-generated condensing through ``ctypes``,
+then Cholesky without limits, CasADi's ``qpoases`` with them).
 """
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
-import hashlib
 import math
 import os
-import shutil
-import subprocess
 import time
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bench.control import ControlOutput, Controller, Information, cache_dir, validate_gains
+from bench.control import ControlOutput, Controller, Information, Tunable, validate_gains
 from bench.registry import controllers
 from bench.scenarios.operation import IDEAL, Actuators
 from bench.scenarios.references import reference_kernel
-from controllers.nmpc_estimator import (DISTURBANCE_NAMES, DisturbanceEKF, require_detectable, rollout, trim,
+from bench.controllers.nmpc_codegen import (FORMULATION, NMPCProgram, _quiet_stdout, build_qp_function, cache_key,
+                                      program)
+from bench.controllers.nmpc_estimator import (DISTURBANCE_NAMES, DisturbanceEKF, require_detectable, rollout, trim,
                                         trim_check)
-from plants.remus import PAPER, RemusParams
+from bench.plants.remus import PAPER, RemusParams
 
-__all__ = ["NMPCController", "NMPCGains", "NMPCProgram", "STATUS_TEXT", "build_qp_function", "program"]
+__all__ = ["FORMULATION", "NMPCController", "NMPCGains", "NMPCProgram", "SOLVER", "SOLVERS", "STATUS_TEXT",
+           "build_qp_function", "cache_key", "program"]
 
-#: Bump when the formulation changes (part of the cache key with this file's source).
-FORMULATION = "2"
+#: The solvers of (M6): ``"compiled"`` (:func:`bench.controllers.nmpc_solver.solve_batch`: every due element in one numba
+#: call, Goldfarb-Idnani QP) and ``"qpoases"`` (the reference: per element from Python, the CasADi-generated
+#: condensing through ctypes and CasADi's qpOASES). The default of ``NMPCController(solver=None)``.
+SOLVERS = ("compiled", "qpoases")
+SOLVER = os.environ.get("AUV_BENCH_NMPC_SOLVER", "compiled")  # the variable reaches a sweep's worker processes
+#: The ``"qpoases"`` path's clock of ``solve_time`` (s): wall; ``bench.studies.perf_nmpc`` sets ``time.thread_time``.
+SOLVE_CLOCK = time.perf_counter
 #: Per-sample solver status (signal ``status``).
 STATUS_TEXT = {0: "converged", 1: "iteration limit", 2: "QP failed: the shifted previous plan sent"}
-N_WEIGHTS = 9  #: q_pos, q_heading, q_u, q_r, r_tau, r_dtau, q_terminal, u_min, q_umin
-N_REF = 8  #: per node: x_d, y_d, cos psi_s, sin psi_s, u_s, omega_d, tau_u_s, tau_r_s
-N_DIST = len(DISTURBANCE_NAMES)  #: c_x, c_y, d_u, d_r
-
-
-# ---------------------------------------------------------------------------
-# the condensed QP, built with CasADi (on a cache miss only)
-# ---------------------------------------------------------------------------
-def build_qp_function(coefficients: tuple[float, ...], N: int, T_s: float):
-    """The CasADi function ``nmpc_qp(w, p) -> (H, g, A_u, b_u, Gamma, gamma, cost)`` of (M1)-(M6).
-
-    ``w = (tau_0..tau_{N-1}, x_1..x_N)`` (``8N``, column by column), ``p = (x_0 (6), tau_prev (2),
-    dhat (4), R (8N, node by node), weights (9))``. Outputs (dense): the condensed
-    Gauss-Newton Hessian ``H`` (2N, 2N) and gradient ``g`` (2N) in ``dtau``;
-    the surge rows ``u_k = A_u dtau + b_u`` (N); the state sensitivities
-    ``dx = Gamma dtau + gamma`` (6N x 2N, 6N) and the cost at ``w``.
-    """
-    import casadi as ca
-
-    M_1, M_2, M_3, X_u, Y_v, N_r, a_12, a_13, a_23 = coefficients
-
-    def f(x, tau, d):  # (E1): eqs (1), (2), (36) in the current (c_x, c_y), as plants.remus.remus_kernel
-        psi, u, v, r = x[2], x[3], x[4], x[5]
-        c, s = ca.cos(psi), ca.sin(psi)
-        u_c, v_c = c * d[0] + s * d[1], -s * d[0] + c * d[1]
-        u_r, v_r = u - u_c, v - v_c
-        return ca.vertcat(u * c - v * s, u * s + v * c, r,
-                          M_1 * (X_u * u_r + a_23 * v_r * r + tau[0]) + d[2] + r * v_c,
-                          M_2 * (Y_v * v_r + a_13 * u_r * r) - r * u_c,
-                          M_3 * (N_r * r + a_12 * u_r * v_r + tau[1]) + d[3])
-
-    xs, us, ds = ca.SX.sym("x", 6), ca.SX.sym("tau", 2), ca.SX.sym("d", N_DIST)
-    k1 = f(xs, us, ds)
-    k2 = f(xs + T_s / 2 * k1, us, ds)
-    k3 = f(xs + T_s / 2 * k2, us, ds)
-    k4 = f(xs + T_s * k3, us, ds)
-    xn = xs + T_s / 6 * (k1 + 2 * k2 + 2 * k3 + k4)  # (M3)
-    step = ca.Function("rk4", [xs, us, ds], [xn, ca.jacobian(xn, xs), ca.jacobian(xn, us)])
-
-    U, X = ca.SX.sym("U", 2, N), ca.SX.sym("X", 6, N)
-    x0, tp, D = ca.SX.sym("x0", 6), ca.SX.sym("tp", 2), ca.SX.sym("D", N_DIST)
-    R, W = ca.SX.sym("R", N_REF, N), ca.SX.sym("W", N_WEIGHTS)
-    q_pos, q_head, q_u, q_r, r_tau, r_dtau, q_term, u_min, q_umin = (W[i] for i in range(N_WEIGHTS))
-    G_prev, g_prev, x_prev = ca.SX.zeros(6, 2 * N), ca.SX.zeros(6), x0
-    J_rows, r_rows, A_u, b_u, Gs, gs = [], [], [], [], [], []
-    for k in range(N):
-        Fk, Ak, Bk = step(x_prev, U[:, k], D)
-        G = ca.mtimes(Ak, G_prev)
-        G[:, 2 * k:2 * k + 2] += Bk
-        g = ca.mtimes(Ak, g_prev) + Fk - X[:, k]  # the gap closes in the linearisation
-        xk, Rk = X[:, k], R[:, k]
-        wpos = ca.sqrt(q_pos * (q_term if k == N - 1 else 1))
-        u_prev = tp if k == 0 else U[:, k - 1]
-        res = ca.vertcat(wpos * (xk[0] - Rk[0]), wpos * (xk[1] - Rk[1]),  # (M1)
-                         ca.sqrt(q_head / 2) * (ca.cos(xk[2]) - Rk[2]), ca.sqrt(q_head / 2) * (ca.sin(xk[2]) - Rk[3]),
-                         ca.sqrt(q_u) * (xk[3] - Rk[4]), ca.sqrt(q_r) * (xk[5] - Rk[5]),
-                         ca.sqrt(q_umin) * ca.fmin(xk[3] - u_min, 0),
-                         ca.sqrt(r_tau) * (U[:, k] - Rk[6:8]), ca.sqrt(r_dtau) * (U[:, k] - u_prev))  # (M2)
-        Jx, Ju = ca.jacobian(res, xk), ca.jacobian(res, ca.vec(U))
-        J_rows.append(ca.mtimes(Jx, G) + Ju)
-        r_rows.append(res + ca.mtimes(Jx, g))
-        A_u.append(G[3, :])
-        b_u.append(xk[3] + g[3])
-        Gs.append(G)
-        gs.append(g)
-        G_prev, g_prev, x_prev = G, g, xk
-    J, r = ca.vertcat(*J_rows), ca.vertcat(*r_rows)
-    w = ca.vertcat(ca.vec(U), ca.vec(X))
-    p = ca.vertcat(x0, tp, D, ca.vec(R), W)
-    outs = [ca.mtimes(J.T, J), ca.mtimes(J.T, r), ca.vertcat(*A_u), ca.vertcat(*b_u), ca.vertcat(*Gs),
-            ca.vertcat(*gs), 0.5 * ca.dot(r, r)]
-    return ca.Function("nmpc_qp", [w, p], [ca.densify(o) for o in outs])
-
-
-# ---------------------------------------------------------------------------
-# the compiled program (ctypes), cached on disk
-# ---------------------------------------------------------------------------
-def _cache_root() -> Path:
-    return cache_dir() / "nmpc"
-
-
-def cache_key(coefficients: tuple[float, ...], N: int, T_s: float) -> str:
-    """What the generated code depends on: this module's source, the formulation, the model, ``N``, ``T_s``."""
-    h = hashlib.sha256()
-    h.update(Path(__file__).read_bytes())
-    h.update(repr((FORMULATION, tuple(float(c) for c in coefficients), int(N), float(T_s))).encode())
-    return h.hexdigest()[:20]
-
-
-class NMPCProgram:
-    """``evaluate(w, p)`` of :func:`build_qp_function`, from generated C code (ctypes) or CasADi's VM.
-
-    ``backend``: ``"codegen"`` (compiled, the default when a C compiler is
-    found or the library is already cached) or ``"casadi"``. ``built``: whether
-    this process generated the code (a cache miss) or loaded it.
-    """
-
-    def __init__(self, coefficients: tuple[float, ...], N: int, T_s: float, backend: str = "auto"):
-        self.N, self.T_s = int(N), float(T_s)
-        self.n_w, self.n_p = 8 * self.N, 8 + N_DIST + N_REF * self.N + N_WEIGHTS
-        n = 2 * self.N
-        self.shapes = [(n, n), (n,), (self.N, n), (self.N,), (6 * self.N, n), (6 * self.N,), ()]
-        self.key = cache_key(coefficients, N, T_s)
-        self.folder = _cache_root() / self.key
-        self.built = False
-        lib = self.folder / "nmpc_qp.so"
-        if backend == "auto":
-            backend = "codegen" if (lib.exists() or _compiler()) else "casadi"
-        self.backend = backend
-        if backend == "codegen":
-            try:
-                if not lib.exists():
-                    self._generate(coefficients, lib)
-                self._load(lib)
-            except (OSError, subprocess.CalledProcessError) as exc:  # no writable cache, or the compiler failed
-                import warnings
-
-                warnings.warn(f"nmpc: generated code unavailable ({type(exc).__name__}: {exc}); running the QP "
-                              "function in CasADi's virtual machine", RuntimeWarning, stacklevel=2)
-                backend = self.backend = "casadi"
-        if backend == "casadi":
-            self._fun = build_qp_function(coefficients, self.N, self.T_s)
-            self.built = True
-        elif backend != "codegen":
-            raise ValueError(f"backend: found {backend!r}, expected auto, codegen or casadi")
-
-    def _generate(self, coefficients, lib: Path) -> None:
-        import casadi as ca
-
-        fun = build_qp_function(coefficients, self.N, self.T_s)
-        self.folder.mkdir(parents=True, exist_ok=True)
-        tmp = self.folder / f".build-{os.getpid()}"
-        tmp.mkdir(exist_ok=True)
-        try:
-            cg = ca.CodeGenerator("nmpc_qp.c", {"with_header": False})
-            cg.add(fun)
-            cg.generate(str(tmp) + os.sep)
-            subprocess.run([_compiler(), "-O1", "-fPIC", "-shared", "-o", str(tmp / "nmpc_qp.so"),
-                            str(tmp / "nmpc_qp.c"), "-lm"], check=True, capture_output=True)
-            os.replace(tmp / "nmpc_qp.c", self.folder / "nmpc_qp.c")
-            os.replace(tmp / "nmpc_qp.so", lib)  # atomic: a reader sees the whole library or none
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-        self.built = True
-
-    def _load(self, lib: Path) -> None:
-        dll = ctypes.CDLL(str(lib))
-        self._c = dll.nmpc_qp
-        self._c.restype = ctypes.c_int
-        sz = [ctypes.c_longlong() for _ in range(4)]
-        dll.nmpc_qp_work(*(ctypes.byref(s) for s in sz))
-        n_arg, n_res, n_iw, n_w = (s.value for s in sz)
-        self._iw = (ctypes.c_longlong * max(1, n_iw))()
-        self._work = (ctypes.c_double * max(1, n_w))()
-        self._out = [np.zeros(int(np.prod(s)) if s else 1) for s in self.shapes]
-        self._w_in, self._p_in = np.zeros(self.n_w), np.zeros(self.n_p)
-        dp = ctypes.POINTER(ctypes.c_double)
-        self._arg = (dp * max(2, n_arg))(self._w_in.ctypes.data_as(dp), self._p_in.ctypes.data_as(dp))
-        self._res = (dp * max(7, n_res))(*(o.ctypes.data_as(dp) for o in self._out))
-
-    def evaluate(self, w: np.ndarray, p: np.ndarray) -> list[np.ndarray]:
-        """``(H, g, A_u, b_u, Gamma, gamma, cost)`` at ``w``, ``p`` as numpy arrays (copies)."""
-        if self.backend == "casadi":
-            outs = self._fun(w, p)
-            return [np.asarray(o).reshape(s) if s else float(o) for o, s in zip(outs, self.shapes)]
-        self._w_in[:] = w
-        self._p_in[:] = p
-        if self._c(self._arg, self._res, self._iw, self._work, 0) != 0:
-            raise RuntimeError("nmpc: generated QP function failed")
-        out = []
-        for o, s in zip(self._out, self.shapes):  # CasADi stores dense matrices column-major
-            out.append(o.reshape(s[::-1]).T.copy() if len(s) == 2 else (o.copy() if s else float(o[0])))
-        return out
-
-
-@contextlib.contextmanager
-def _quiet_stdout():
-    """Redirect the process's file descriptor 1 to /dev/null (C libraries print there)."""
-    import sys
-
-    sys.stdout.flush()
-    saved, null = os.dup(1), os.open(os.devnull, os.O_WRONLY)
-    os.dup2(null, 1)
-    try:
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(null)
-
-
-def _compiler() -> str | None:
-    return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-
-
-_PROGRAMS: dict[tuple, NMPCProgram] = {}
-
-
-def program(coefficients: tuple[float, ...], N: int, T_s: float, backend: str = "auto") -> NMPCProgram:
-    """The (process-wide shared) program for a model, horizon and interval."""
-    key = (tuple(float(c) for c in coefficients), int(N), float(T_s), backend)
-    if key not in _PROGRAMS:
-        _PROGRAMS[key] = NMPCProgram(*key)
-    return _PROGRAMS[key]
 
 
 # ---------------------------------------------------------------------------
@@ -363,7 +165,7 @@ class NMPCGains:
                          self.q_terminal, self.u_min, self.q_umin])
 
     def estimated(self) -> np.ndarray:
-        """Which of :data:`~controllers.nmpc_estimator.DISTURBANCE_NAMES` the EKF estimates, (4,) bool."""
+        """Which of :data:`~bench.controllers.nmpc_estimator.DISTURBANCE_NAMES` the EKF estimates, (4,) bool."""
         return np.array([self.sigma_current, self.sigma_current, self.sigma_d_u, self.sigma_d_r]) > 0
 
 
@@ -384,10 +186,29 @@ class NMPCController(Controller):
                     "u_d": "m/s", "v_d": "m/s", "e_u": "m/s", "e_v": "m/s", "c_x_hat": "m/s", "c_y_hat": "m/s",
                     "d_u_hat": "m/s^2", "d_r_hat": "rad/s^2", "u_water": "m/s", "tau_u_trim": "N"}
     Gains = NMPCGains
+    #: ``bench tune``'s search (docs/tuning.md): the cost's weights (M1)-(M2), run-time parameters of the
+    #: generated QP (no recompilation per trial), log scale, each range holding the default with two decades or
+    #: more to spare. Not tuned: horizon, interval, sample_period (they change the generated code and the
+    #: compute budget), max_iter, step_tol, max_failures (solver options), the EKF's intensities (setting one to
+    #: 0 or not changes which disturbances are estimated, (E2)), u_min, current_max, trim_ratio_max (guards).
+    tunable = {
+        "q_pos": Tunable(0.01, 100.0),  # 1/m^2: default 1
+        "q_heading": Tunable(0.001, 0.3),  # 1: default 0.1; at most 0.3 (PEERS.md: it fights the position term)
+        "q_u": Tunable(1e-5, 0.1),  # s^2/m^2: default 1e-3
+        "q_r": Tunable(1e-5, 0.1),  # s^2/rad^2: default 1e-3
+        "r_tau": Tunable(1e-9, 1e-3),  # 1/N^2, 1/(N m)^2: default 1e-6
+        "r_dtau": Tunable(1e-6, 1.0),  # same units: default 1e-4, REMUS 1e-2
+        "q_terminal": Tunable(1.0, 100.0),  # 1: default 10; below 1 the last node weighs less than the others
+    }
 
-    def __init__(self, model: RemusParams = PAPER, gains: NMPCGains | None = None, **overrides: float):
+    def __init__(self, model: RemusParams = PAPER, gains: NMPCGains | None = None, *, solver: str | None = None,
+                 **overrides: float):
         super().__init__(model, gains, **overrides)
         g = self.gains
+        self.solver = SOLVER if solver is None else solver  #: (M6)'s solver: one of SOLVERS
+        if self.solver not in SOLVERS:
+            raise ValueError(f"nmpc solver: found {self.solver!r}, expected one of {', '.join(SOLVERS)}"
+                             " (argument solver= or AUV_BENCH_NMPC_SOLVER)")
         self.information = replace(type(self).information, preview=g.horizon * g.interval)
         require_detectable(self.model, g.estimated())  # (E2)
         self.sample_period = float(g.sample_period)
@@ -430,7 +251,10 @@ class NMPCController(Controller):
         checks = [trim_check(self.model, tt, *self._path(tt, i)[2:], lambda u: ratio * self._bounds(u)[0], self.name)
                   for i in range(self._refs.shape[1])]
         self._trim_report, self._refused = [c[0] for c in checks], [c[1] for c in checks]
-        self.program()
+        if self.solver == "qpoases":
+            self.program()  # generated and compiled on a cache miss (~45 s once)
+        else:
+            import bench.controllers.nmpc_solver  # noqa: F401  (numba: compiled once, then from its on-disk cache)
 
     def program(self) -> NMPCProgram:
         if self._program is None:
@@ -439,7 +263,10 @@ class NMPCController(Controller):
 
     def reset(self, batch: int) -> np.ndarray:
         """No integrators; clears the plans, the EKF, held commands and failure counts of ``batch`` elements."""
-        self._plans: list[tuple[np.ndarray, np.ndarray] | None] = [None] * batch
+        self._plans: list[tuple[np.ndarray, np.ndarray] | None] = [None] * batch  # solver "qpoases"
+        N = self.gains.horizon
+        self._U, self._X = np.zeros((batch, N, 2)), np.zeros((batch, N, 6))  # solver "compiled": the plans
+        self._has_plan = np.zeros(batch, dtype=bool)
         self._t_last = np.full(batch, -np.inf)
         self._held_tau = np.zeros((2, batch))
         self._held_sig = np.zeros((len(self.signal_names), batch))
@@ -564,7 +391,7 @@ class NMPCController(Controller):
         nodes_ref[:, 6:8] = np.clip(nodes_ref[:, 6:8], -tau_max, tau_max)  # (M2)'s target within (M4)
         p = np.concatenate([x0, tp, d, nodes_ref.ravel(), g.weights()])
         status, its = 1, 0
-        t0 = time.perf_counter()
+        t0 = SOLVE_CLOCK()
         for _ in range(int(g.max_iter)):
             w = np.concatenate([U.ravel(), X.ravel()])
             H, grad, _, _, Gam, gam, _ = prog.evaluate(w, p)
@@ -579,7 +406,7 @@ class NMPCController(Controller):
             if np.max(np.abs(dtau)) < g.step_tol:
                 status = 0
                 break
-        solve_time = time.perf_counter() - t0
+        solve_time = SOLVE_CLOCK() - t0
         if status == 2:  # this sample's command from the shifted plan; the next sample starts afresh
             self._failures[i] += 1
             self._plans[i] = None
@@ -594,6 +421,47 @@ class NMPCController(Controller):
         u_d, v_d = X[0, 3], X[0, 4]
         return tau, [solve_time, float(its), float(status), u_d, v_d, x0[3] - u_d, x0[4] - v_d, *d, u_water, trim_u]
 
+    def _solve_compiled(self, t: float, due: np.ndarray) -> None:
+        """One sample of the elements ``due`` (K,): (M7)-(M8) and the bounds vectorised over them, then every
+        element's Gauss-Newton SQP in one numba call (:func:`bench.controllers.nmpc_solver.solve_batch`)."""
+        from bench.controllers.nmpc_solver import solve_batch
+
+        K = len(due)
+        if K == 0:
+            return
+        g = self.gains
+        N, T_s = g.horizon, g.interval
+        xh = self._ekf.xhat[:, due]
+        x0, d = np.ascontiguousarray(xh[:6].T), np.ascontiguousarray(xh[6:].T)
+        u_water = x0[:, 3] - (np.cos(x0[:, 2]) * d[:, 0] + np.sin(x0[:, 2]) * d[:, 1])
+        tau_max, rate = (np.ascontiguousarray(np.broadcast_to(np.asarray(b, dtype=float).T, (K, 2)))
+                         for b in self._bounds(u_water))
+        tt = t + T_s * np.arange(1, N + 1)[:, None]  # (N, 1): node k's time, every element (M8)
+        x_d, y_d, x1, y1, x2, y2, _, _ = (np.broadcast_to(v, (N, K)) for v in reference_kernel(tt, *self._refs[:, due]))
+        V = np.hypot(x1, y1)
+        omega = np.where(V > 1e-9, (x1 * y2 - y1 * x2) / np.maximum(V, 1e-9) ** 2, 0.0)
+        psi_s, u_s, tau_u, tau_r, _ = trim(self.model, V, np.arctan2(y1, x1), omega, tuple(d.T))
+        trim_u = tau_u[0].copy()
+        refs = np.stack([x_d, y_d, np.cos(psi_s), np.sin(psi_s), u_s, omega,
+                         np.clip(tau_u, -tau_max[:, 0], tau_max[:, 0]), np.clip(tau_r, -tau_max[:, 1], tau_max[:, 1])],
+                        axis=2).transpose(1, 0, 2)  # (K, N, 8), (M2)'s target within (M4)
+        U, X = self._U[due], self._X[due]
+        tau, status, its, solve_time = np.zeros((K, 2)), np.zeros(K, dtype=np.int64), np.zeros(K, dtype=np.int64), \
+            np.zeros(K)
+        solve_batch(x0, d, np.ascontiguousarray(self._held_tau[:, due].T), U, X, self._has_plan[due],
+                    t - self._t_last[due], np.ascontiguousarray(refs), tau_max, rate, g.weights(),
+                    np.asarray(self.model.coefficients(), dtype=float), float(T_s), float(self.sample_period),
+                    int(g.max_iter), float(g.step_tol), tau, status, its, solve_time)
+        failed = status == 2  # this sample's command from the shifted plan; the next sample starts afresh
+        self._failures[due] = np.where(failed, self._failures[due] + 1, 0)
+        self._has_plan[due] = ~failed
+        self._U[due], self._X[due] = U, X
+        self._t_last[due] = t
+        self._held_tau[:, due] = tau.T
+        u_d, v_d = X[:, 0, 3], X[:, 0, 4]
+        self._held_sig[:, due] = np.stack([solve_time, its.astype(float), status.astype(float), u_d, v_d,
+                                           x0[:, 3] - u_d, x0[:, 4] - v_d, *d.T, u_water, trim_u])
+
     def compute(self, t: float, x: np.ndarray, ref: np.ndarray, z: np.ndarray) -> ControlOutput:
         """Where a sample is due (every ``sample_period``): the EKF (E3) on the measurement with the command held
         since the last sample, then the solve; else hold the last command and signals."""
@@ -606,10 +474,11 @@ class NMPCController(Controller):
             self._ekf.step(due, np.asarray(x[:, due], dtype=float), self._held_tau[:, due],
                            np.where(np.isfinite(last), t - last, 0.0))
         refused = np.array([m is not None for m in self._refused], dtype=bool)
-        for i in due:
-            if refused[i]:  # refused at design: no command, the run ends singular at its first sample
-                self._t_last[i] = t
-                continue
+        self._t_last[due[refused[due]]] = t  # refused at design: no command, the run ends singular at its first sample
+        due = due[~refused[due]]
+        if self.solver == "compiled":
+            self._solve_compiled(t, due)
+        for i in due if self.solver == "qpoases" else ():
             xh = self._ekf.xhat[:, i]
             tau, sig = self._solve(t, xh[:6].copy(), xh[6:].copy(), i)
             self._held_tau[:, i] = tau
@@ -627,9 +496,12 @@ class NMPCController(Controller):
     def config(self) -> dict[str, Any]:
         out = super().config()
         prog = self._program
-        out["solver"] = {"method": "Gauss-Newton SQP, condensed multiple shooting, RK4 (M6)",
-                         "qp": "Cholesky (no limits) / qpOASES (limits)",
-                         "backend": prog.backend if prog else None, "cache_key": prog.key if prog else None,
+        compiled = self.solver == "compiled"
+        out["solver"] = {"method": "Gauss-Newton SQP, condensed multiple shooting, RK4 (M6)", "solver": self.solver,
+                         "qp": ("Goldfarb-Idnani dual active set (numba), Cholesky when no row binds" if compiled else
+                                "qpOASES (limits) / Cholesky (no limits), CasADi-generated condensing"),
+                         "backend": "numba" if compiled else (prog.backend if prog else None),
+                         "cache_key": prog.key if prog else None,
                          "actuators": self.actuators.as_dict()}
         out["estimator"] = {"method": "EKF (E3) of the augmented model (E1)",
                             "estimated": [n for n, e in zip(DISTURBANCE_NAMES, self.gains.estimated()) if e]}

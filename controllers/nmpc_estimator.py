@@ -10,7 +10,7 @@ T. I. Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd e
 kinematics over ground) and ch. 13 (Kalman filters, the EKF of a random-walk bias).
 The labels (E1)-(E4) are this module's (``docs/peers.md`` writes them out).
 
-The augmented model (E1): the law's nominal model, :func:`plants.remus.remus_kernel`
+The augmented model (E1): the law's nominal model, :func:`bench.plants.remus.remus_kernel`
 (eqs (1), (2), (36) in a current, exactly as the plant treats one), with the
 disturbance vector ``d = (c_x, c_y, d_u, d_r)`` as constant states::
 
@@ -58,7 +58,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from plants.remus import RemusParams, remus_kernel
+from bench.plants.remus import RemusParams, remus_kernel
 
 __all__ = ["DISTURBANCE_NAMES", "DISTURBANCE_UNITS", "DisturbanceEKF", "detectability_rank", "require_detectable",
            "rollout", "trim", "trim_check"]
@@ -185,6 +185,9 @@ class DisturbanceEKF:
     variances; ``p0`` (10,): the initial variances (the state's are ``r``'s).
     """
 
+    #: the step of the started elements in numba (:func:`bench.controllers.nmpc_ekf.ekf_step`); False: numpy, below
+    compiled = True
+
     def __init__(self, coefficients, q, r, p0, c_max: float = np.inf):
         self.coefficients = tuple(float(c) for c in coefficients)
         self.Q, self.R, self.P0 = np.diag(q), np.diag(r), np.diag(p0)
@@ -194,7 +197,7 @@ class DisturbanceEKF:
 
     @classmethod
     def from_gains(cls, g, coefficients) -> "DisturbanceEKF":
-        """The EKF of :class:`controllers.nmpc.NMPCGains` ``g`` (its ``sigma_*``, ``prior_*``, ``meas_*``,
+        """The EKF of :class:`bench.controllers.nmpc.NMPCGains` ``g`` (its ``sigma_*``, ``prior_*``, ``meas_*``,
         ``current_max``) on a model's coefficients."""
         on = g.estimated()
         sd = np.array([g.sigma_current, g.sigma_current, g.sigma_d_u, g.sigma_d_r]) * on
@@ -225,6 +228,13 @@ class DisturbanceEKF:
         if len(old) == 0:
             return
         zk, hk = z[:, ~new], np.asarray(dt, dtype=float)[~new]
+        if self.compiled:  # the same step in numba (controllers.nmpc_ekf), one call for the elements
+            from bench.controllers.nmpc_ekf import ekf_step
+
+            ekf_step(old, self.xhat, self.P, self.applied, np.ascontiguousarray(zk, dtype=float),
+                     np.ascontiguousarray(tau[:, ~new], dtype=float), np.ascontiguousarray(hk), self.Q, self.R,
+                     np.asarray(self.lags, dtype=float), self.c_max, np.asarray(self.coefficients))
+            return
         a, c, T = self.applied[:, old], tau[:, ~new], self.lags[:, None]
         keep = np.exp(-hk[None] / np.maximum(T, 1e-300))  # exactly 0 without a lag
         tk = c + (a - c) * np.where(T > 0, T / np.maximum(hk[None], 1e-300) * (1.0 - keep), 0.0)

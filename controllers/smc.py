@@ -27,7 +27,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from bench.control import Controller, Information, validate_gains
+from bench.control import Controller, Information, Tunable, validate_gains
 from bench.registry import controllers
 
 __all__ = [
@@ -233,3 +233,18 @@ class PaperSMC(SlidingModeController):
     #: Designs on its nominal model, measures the velocity over ground, knows no current, reads no preview.
     information = Information(model="nominal", velocity="ground", current="unknown", preview=0.0)
     saturated = True
+    #: ``bench tune``'s search (docs/tuning.md): each range holds the paper's value and the REMUS scale's
+    #: (datasets/gains/smc-remus.toml) with a decade or more to spare. Not tuned: l_x, l_y (Remark 1: set by the
+    #: vehicle's velocity limits), b_min (a numerical guard).
+    tunable = {
+        "k_x": Tunable(0.02, 5.0),  # 1/s: paper 0.5, REMUS 0.25; above 5 the layer outruns a 20 Hz loop
+        "k_y": Tunable(0.02, 5.0),  # 1/s: as k_x
+        "lambda_1": Tunable(0.03, 20.0),  # 1/s: paper 2, REMUS 0.3
+        "lambda_2": Tunable(0.05, 50.0),  # 1/s^2: paper 7, REMUS 0.5
+        "lambda_3": Tunable(0.1, 50.0),  # 1/s: paper 8, REMUS 1.4
+        "k_1": Tunable(0.0, 5.0, log=False),  # 1/s: linear, the paper's 0 included (REMUS 0.5)
+        "k_2": Tunable(0.0, 5.0, log=False),  # 1/s: linear, the paper's 0 included (REMUS 1.0)
+        "W_1": Tunable(0.005, 5.0),  # m/s^2: paper 0.5, REMUS 0.05 (a quarter of the thrust margin)
+        "W_2": Tunable(0.01, 30.0),  # m/s^3: paper 3, REMUS 0.1 (a third of the fin's reach)
+        "gamma": Tunable(0.5, 100.0),  # boundary-layer slope: paper 10, REMUS 5; 100 is nearly sign()
+    }

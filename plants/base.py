@@ -36,6 +36,11 @@ every plant:
     force). Logged as the trace's ``tau_u, tau_r`` (and ``tau_v``). ``None``:
     ``(a_1, a_2, 0)``.
 
+``envelope``
+    Optional ``(u_min, t_stall)``: the forward-flight envelope the coefficients hold for; the engine ends a run
+    ``reversed`` (surge through the water below zero) or ``stalled`` (below ``u_min`` for more than
+    ``t_stall``), beside ``singular`` and ``diverged``.
+
 ``still_water(psi, u, v, r, a_1, a_2, d_1, d_2, *coefficients)``
     Optional: ``kernel`` with no current (equal to it with the four current
     arguments zero), which the engine calls for a batch without a current.
@@ -110,6 +115,13 @@ class Plant:
     still_water: Callable[..., Any] | None = None
     state_names: tuple[str, ...] = STATE_NAMES
     state_units: tuple[str, ...] = STATE_UNITS
+    #: The flight envelope its coefficients hold for, ``(u_min, t_stall)`` (m/s, s), or None (none checked): a run
+    #: whose surge through the water turns negative ends ``reversed``, one whose surge through the water stays
+    #: below ``u_min`` at every control sample for more than ``t_stall`` ends ``stalled`` (:mod:`bench.sim.engine`)
+    envelope: tuple[float, float] | None = None
+    #: ``power(u, v, r, a_1, a_2, *coefficients)``: the propulsion power (W) the applied inputs draw, logged as
+    #: the column ``power`` (for the energy metric); None: no such column
+    power: Callable[..., Any] | None = None
 
     def params(self, name: str | None = None):
         """The parameter set ``name`` (default :attr:`default_params`); an unknown one is an ``UnknownNameError``."""
@@ -133,7 +145,7 @@ class Plant:
         if self.direct:
             return ()
         a1, a2 = self.input_names
-        return (f"{a1}_cmd", f"{a2}_cmd", a1, a2, "tau_v")
+        return (f"{a1}_cmd", f"{a2}_cmd", a1, a2, "tau_v") + (("power",) if self.power is not None else ())
 
     @property
     def extra_units(self) -> dict[str, str]:
@@ -141,7 +153,8 @@ class Plant:
         if self.direct:
             return {}
         (a1, a2), (u1, u2) = self.input_names, self.input_units
-        return {f"{a1}_cmd": u1, f"{a2}_cmd": u2, a1: u1, a2: u2, "tau_v": "N"}
+        out = {f"{a1}_cmd": u1, f"{a2}_cmd": u2, a1: u1, a2: u2, "tau_v": "N"}
+        return out | ({"power": "W"} if self.power is not None else {})
 
     def describe(self) -> dict[str, Any]:
         """JSON-able: name, inputs, parameter set names (logged with every run)."""

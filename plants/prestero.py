@@ -27,10 +27,10 @@ inputs ``(a_1, a_2)``. The fin terms are written ``u|u| delta_r`` (Prestero:
 The additive disturbances of the paper's eq (36) act as on the paper's plant:
 ``d_1`` (m/s^2) on ``u'``, ``d_2`` (rad/s^2) on ``r'``.
 
-Current (:mod:`plants.base`): ``(u, v)`` is the velocity over ground; the
+Current (:mod:`bench.plants.base`): ``(u, v)`` is the velocity over ground; the
 hydrodynamic terms act on the velocity relative to the water ``(u_r, v_r) =
 (u, v) - R(psi)^T (c_x, c_y)`` and ``u' = u_r' + d/dt(u_c)`` (Fossen 2021,
-section 10.3), exactly as :func:`plants.remus.remus_kernel` does.
+section 10.3), exactly as :func:`bench.plants.remus.remus_kernel` does.
 
 Allocation (:func:`prestero_allocate`): the benchmark's laws command a surge
 force and a yaw moment ``(tau_u, tau_r)``; the thrust is ``T = tau_u`` and the
@@ -59,10 +59,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from plants.base import Plant, batched_rhs, current_in_body
+from bench.plants.base import Plant, batched_rhs, current_in_body
 
-__all__ = ["COEFFICIENT_NAMES", "DEFAULT_SET", "INPUT_NAMES", "INPUT_UNITS", "PARAMETER_SETS", "PRESTERO",
-           "PRESTERO_PLANT", "PresteroParams", "TOML_PATH", "with_coefficients", "load_parameter_sets", "prestero_allocate", "prestero_forces", "prestero_hydro", "prestero_kernel",
+__all__ = ["COEFFICIENT_NAMES", "DEFAULT_SET", "ENVELOPE", "INPUT_NAMES", "INPUT_UNITS", "PARAMETER_SETS", "PRESTERO",
+           "PRESTERO_PLANT", "PROPELLER_COEFFICIENT_NAMES", "PROPELLER_PLANT", "PROPELLER_SETS", "PropellerParams",
+           "propeller_allocate", "propeller_forces", "propeller_kernel", "propeller_power", "propeller_thrust", "PresteroParams", "TOML_PATH", "with_coefficients", "load_parameter_sets", "prestero_allocate", "prestero_forces", "prestero_hydro", "prestero_kernel",
            "prestero_still_water", "rhs", "steady_turn", "sway_yaw_linearisation"]
 
 INPUT_NAMES = ("thrust", "delta_r")
@@ -158,7 +159,7 @@ class PresteroParams:
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "sources"}
 
     def scaled(self, **factors: float) -> "PresteroParams":
-        """A copy with the named coefficients multiplied by the given factors (as :meth:`plants.remus.RemusParams.scaled`)."""
+        """A copy with the named coefficients multiplied by the given factors (as :meth:`bench.plants.remus.RemusParams.scaled`)."""
         return with_coefficients(self, **{k: getattr(self, k) * v for k, v in factors.items()})
 
     @staticmethod
@@ -269,7 +270,7 @@ def prestero_still_water(psi, u, v, r, thrust, delta_r, d_1, d_2,
 def prestero_kernel(psi, u, v, r, thrust, delta_r, d_1, d_2, c_x, c_y, cd_x, cd_y,
                     M_u, X_uu, X_vr_m, X_rr, Y_vv, Y_rr, Y_uv, Y_ur_m, Y_uudr,
                     N_vv, N_rr, N_uv, N_ur, N_uudr, Mi_vv, Mi_vr, Mi_rv, Mi_rr, u_alloc):
-    """The plant's kernel (:mod:`plants.base`) in a current, as :func:`plants.remus.remus_kernel` forms it.
+    """The plant's kernel (:mod:`bench.plants.base`) in a current, as :func:`bench.plants.remus.remus_kernel` forms it.
 
     Hydrodynamics on the velocity relative to the water, kinematics over
     ground (Fossen 2021, section 10.3); without a current this is
@@ -378,3 +379,170 @@ def with_coefficients(params: PresteroParams, **values: float) -> PresteroParams
     """A copy of ``params`` with the named coefficients replaced (sources marked ``"override"``)."""
     return replace(params, name=f"{params.name}*", sources={**params.sources, **{k: "override" for k in values}},
                    **values)
+
+
+# ---------------------------------------------------------------------------
+# the propeller map and the flight envelope (issue 21, section 4; docs/ocean.md)
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PropellerParams:
+    """Prestero's hull (:class:`PresteroParams`) driven through a fixed-pitch propeller map.
+
+    The map's shape is Fossen's REMUS 100 propeller (MSS ``remus100.m``: a 3-bladed Wageningen B-series screw,
+    D = 0.14 m, K_T linear in the advance ratio between K_T0 at J = 0 and K_Tmax at J_max, advance speed
+    0.944 u_r); its scale is *derived* so that it drives Prestero's hull as Fossen's drives his: top speed
+    2.5 m/s at 1525 rpm (where Fossen's ``Ja_max`` is defined), i.e. ``c_T K_Tmax n_max^2 = -X_uu 2.5^2``
+    (Prestero's drag is about a quarter of Fossen's REMUS: ``scale`` = 0.25 of ``(1 - t) rho D^4``). Torque is
+    scaled alike (the open-water efficiency is Fossen's). The astern factor is an ESTIMATE (docs/ocean.md).
+    """
+
+    hull: PresteroParams
+    D_prop: float = 0.14      #: m, propeller diameter (Fossen, MSS remus100.m)
+    rho: float = 1026.0       #: kg/m^3, sea water (Fossen, MSS remus100.m)
+    KT_0: float = 0.4566      #: thrust coefficient at J = 0 (Fossen: wageningen(0, 1, 0.718, 3))
+    KT_max: float = 0.1798    #: thrust coefficient at J = Ja_max (Fossen: wageningen(0.6632, 1, 0.718, 3))
+    KQ_0: float = 0.0700      #: torque coefficient at J = 0 (Fossen)
+    KQ_max: float = 0.0312    #: torque coefficient at J = Ja_max (Fossen)
+    Ja_max: float = 0.6632    #: advance ratio at which the linear K_T, K_Q reach their ..._max (Fossen)
+    va_ratio: float = 0.944   #: advance speed over surge through the water, 1 - w (Fossen, after Allen et al. 2000)
+    t_prop: float = 0.1       #: thrust deduction (Fossen)
+    astern: float = 0.5       #: astern thrust and torque over ahead at the same |n|: ESTIMATE (docs/ocean.md)
+    n_max: float = 1525.0 / 60.0  #: rev/s, the shaft speed of the top speed (Fossen, MSS remus100.m: 1525 rpm)
+    top_speed: float = 2.5    #: m/s, REMUS 100 top speed (Fossen, MSS remus100.m; OCEAN.md)
+    name: str = ""
+
+    @property
+    def c_T(self) -> float:
+        """Thrust per ``K_T n|n|`` (N s^2): ``-X_uu top_speed^2 / (K_Tmax n_max^2)`` (derived, class docstring)."""
+        return -self.hull.X_uu * self.top_speed ** 2 / (self.KT_max * self.n_max ** 2)
+
+    @property
+    def scale(self) -> float:
+        """``c_T / ((1 - t) rho D^4)``: the map's scale against Fossen's propeller (about 0.25)."""
+        return self.c_T / ((1.0 - self.t_prop) * self.rho * self.D_prop ** 4)
+
+    def coefficients(self) -> tuple[float, ...]:
+        """The hull's :meth:`PresteroParams.coefficients`, then :data:`PROPELLER_COEFFICIENT_NAMES`."""
+        return (*self.hull.coefficients(), self.c_T, self.KT_0, (self.KT_max - self.KT_0) / self.Ja_max,
+                self.va_ratio / self.D_prop, self.Ja_max, self.astern, self.scale * self.rho * self.D_prop ** 5,
+                self.KQ_0, (self.KQ_max - self.KQ_0) / self.Ja_max)
+
+    def as_dict(self) -> dict[str, Any]:
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "hull"}
+        return out | {"hull": self.hull.as_dict()}
+
+
+#: Names of the propeller's kernel coefficients after the hull's (:meth:`PropellerParams.coefficients`).
+PROPELLER_COEFFICIENT_NAMES = ("c_T", "KT_0", "KT_slope", "va_d", "Ja_max", "astern", "c_Q", "KQ_0", "KQ_slope")
+
+
+def _advance(n, u_r, va_d, Ja_max):
+    """The advance ratio ``J = 0.944 u_r / (n D)`` clipped to ``[0, Ja_max]`` (where the linear map holds)."""
+    an = np.abs(n)
+    J = va_d * u_r / np.where(an > 0.0, an, 1.0)
+    return np.where(J < 0.0, 0.0, np.where(J > Ja_max, Ja_max, J))
+
+
+def propeller_thrust(n, u_r, c_T, KT_0, KT_slope, va_d, Ja_max, astern, c_Q, KQ_0, KQ_slope):
+    """Thrust (N) of shaft speed ``n`` (rev/s) at surge ``u_r`` (m/s) through the water: ``(1 - t) rho D^4 K_T(J)
+    n|n|`` ahead, ``astern`` times the bollard value ``(1 - t) rho D^4 K_T0 n|n|`` astern (docs/ocean.md)."""
+    KT = KT_0 + KT_slope * _advance(n, u_r, va_d, Ja_max)
+    return np.where(n >= 0.0, c_T * KT * n * n, -astern * c_T * KT_0 * n * n)
+
+
+def propeller_power(n, u_r, c_T, KT_0, KT_slope, va_d, Ja_max, astern, c_Q, KQ_0, KQ_slope):
+    """Shaft power (W) ``2 pi n Q``, ``Q = rho D^5 K_Q(J) n|n|`` (ahead; ``astern`` times ``K_Q0`` astern)."""
+    KQ = KQ_0 + KQ_slope * _advance(n, u_r, va_d, Ja_max)
+    Q = np.where(n >= 0.0, c_Q * KQ * n * n, -astern * c_Q * KQ_0 * n * n)
+    return 2.0 * math.pi * n * Q
+
+
+def propeller_kernel(psi, u, v, r, n, delta_r, d_1, d_2, c_x, c_y, cd_x, cd_y,
+                     M_u, X_uu, X_vr_m, X_rr, Y_vv, Y_rr, Y_uv, Y_ur_m, Y_uudr,
+                     N_vv, N_rr, N_uv, N_ur, N_uudr, Mi_vv, Mi_vr, Mi_rv, Mi_rr, u_alloc,
+                     c_T, KT_0, KT_slope, va_d, Ja_max, astern, c_Q, KQ_0, KQ_slope):
+    """:func:`prestero_kernel` with the thrust of the shaft speed ``n`` (rev/s) at the surge through the water."""
+    c = np.cos(psi)
+    s = np.sin(psi)
+    u_c, v_c, ud_c, vd_c = current_in_body(c, s, r, c_x, c_y, cd_x, cd_y)
+    thrust = propeller_thrust(n, u - u_c, c_T, KT_0, KT_slope, va_d, Ja_max, astern, c_Q, KQ_0, KQ_slope)
+    ur_dot, vr_dot, r_dot = prestero_hydro(u - u_c, v - v_c, r, thrust, delta_r, d_1, d_2, M_u, X_uu, X_vr_m,
+                                           X_rr, Y_vv, Y_rr, Y_uv, Y_ur_m, Y_uudr, N_vv, N_rr, N_uv, N_ur, N_uudr,
+                                           Mi_vv, Mi_vr, Mi_rv, Mi_rr, u_alloc)
+    return u * c - v * s, u * s + v * c, r, ur_dot + ud_c, vr_dot + vd_c, r_dot
+
+
+def propeller_allocate(tau_u, tau_r, u, M_u, X_uu, X_vr_m, X_rr, Y_vv, Y_rr, Y_uv, Y_ur_m, Y_uudr,
+                       N_vv, N_rr, N_uv, N_ur, N_uudr, Mi_vv, Mi_vr, Mi_rv, Mi_rr, u_alloc,
+                       c_T, KT_0, KT_slope, va_d, Ja_max, astern, c_Q, KQ_0, KQ_slope):
+    """``(n, delta_r)`` (rev/s, rad) for the command ``(tau_u, tau_r)`` at the measured surge ``u``: the exact
+    inverse of :func:`propeller_thrust` at ``u_r = u`` (the law's surge: through the water for a "water" law),
+    and :func:`prestero_allocate`'s rudder."""
+    up = np.where(u > 0.0, u, 0.0)
+    tp = np.where(tau_u > 0.0, tau_u, 0.0)
+    n_a = np.sqrt(tp / (c_T * (KT_0 + KT_slope * Ja_max)))  # J clipped at Ja_max (slow shaft, fast water)
+    b = KT_slope * va_d * up  # K_T(J) n^2 = KT_0 n^2 + b n on the linear part
+    n_b = (-b + np.sqrt(b * b + 4.0 * KT_0 * tp / c_T)) / (2.0 * KT_0)
+    ahead = np.where(n_a * Ja_max <= va_d * up, n_a, n_b)
+    back = -np.sqrt(np.where(tau_u < 0.0, -tau_u, 0.0) / (astern * c_T * KT_0))
+    uu = u * np.abs(u)
+    u2 = u * u
+    ua2 = u_alloc * u_alloc
+    return np.where(tau_u >= 0.0, ahead, back), tau_r * uu / (N_uudr * (u2 * u2 + ua2 * ua2))
+
+
+def propeller_forces(u, v, r, n, delta_r, M_u, X_uu, X_vr_m, X_rr, Y_vv, Y_rr, Y_uv, Y_ur_m, Y_uudr,
+                     N_vv, N_rr, N_uv, N_ur, N_uudr, Mi_vv, Mi_vr, Mi_rv, Mi_rr, u_alloc,
+                     c_T, KT_0, KT_slope, va_d, Ja_max, astern, c_Q, KQ_0, KQ_slope):
+    """``(tau_u, tau_r, tau_v)``: the thrust of ``n`` at the surge over ground (as :func:`prestero_forces`, no
+    current) and the fin's moment and side force."""
+    fin = u * np.abs(u) * delta_r
+    return (propeller_thrust(n, u, c_T, KT_0, KT_slope, va_d, Ja_max, astern, c_Q, KQ_0, KQ_slope),
+            N_uudr * fin, Y_uudr * fin)
+
+
+def propeller_power_map(u, v, r, n, delta_r, M_u, X_uu, X_vr_m, X_rr, Y_vv, Y_rr, Y_uv, Y_ur_m, Y_uudr,
+                        N_vv, N_rr, N_uv, N_ur, N_uudr, Mi_vv, Mi_vr, Mi_rv, Mi_rr, u_alloc,
+                        c_T, KT_0, KT_slope, va_d, Ja_max, astern, c_Q, KQ_0, KQ_slope):
+    """The propulsion power (W) the applied inputs draw (:attr:`bench.plants.base.Plant.power`): :func:`propeller_power`."""
+    return propeller_power(n, u, c_T, KT_0, KT_slope, va_d, Ja_max, astern, c_Q, KQ_0, KQ_slope)
+
+
+def _propeller_rhs(t, x, u, params=None, d=None) -> np.ndarray:
+    """``f(t, x, u, params, d)`` in still water; ``u = (n, delta_r)`` (rev/s, rad)."""
+    params = PROPELLER_SETS[DEFAULT_SET] if params is None else params
+    x = np.asarray(x, dtype=float)
+    a = np.asarray(u, dtype=float)
+    coeffs = params.coefficients() if isinstance(params, PropellerParams) else np.asarray(params, dtype=float)
+    d1, d2 = (0.0, 0.0) if d is None else np.asarray(d, dtype=float)
+    return np.stack(np.broadcast_arrays(*propeller_kernel(x[2], x[3], x[4], x[5], a[0], a[1], d1, d2,
+                                                          0.0, 0.0, 0.0, 0.0, *coeffs)))
+
+
+#: The parameter sets of ``remus-prestero-propeller``: each of Prestero's, driven through the same propeller.
+PROPELLER_SETS = {name: PropellerParams(hull=p, name=name) for name, p in PARAMETER_SETS.items()}
+#: The forward-flight envelope (docs/ocean.md): surge through the water below 0.3 m/s for more than 5 s is
+#: ``stalled`` (ESTIMATE: a fifth of the cruise speed, where the fins' authority u^2 has fallen to 4 %),
+#: below zero ``reversed`` (Prestero's coefficients are for forward flight).
+ENVELOPE = (0.3, 5.0)
+
+PROPELLER_PLANT = Plant(
+    name="remus-prestero-propeller",
+    description="REMUS 100, Prestero (2001) horizontal plane driven through a propeller map (shaft speed, "
+                "advance ratio, weaker astern) inside a forward-flight envelope; inputs n (rev/s), rudder (rad)",
+    rhs=_propeller_rhs,
+    kernel=propeller_kernel,
+    parameter_sets=PROPELLER_SETS,
+    input_names=("shaft_speed", "delta_r"),
+    input_units=("rev/s", "rad"),
+    allocate=propeller_allocate,
+    forces=propeller_forces,
+    default_params=DEFAULT_SET,
+    envelope=ENVELOPE,
+    power=propeller_power_map,
+)
+
+# Registered here, as the controllers register themselves (the entry point of remus-prestero imports this module).
+from bench.registry import plants as _plants  # noqa: E402
+
+_plants.register("remus-prestero-propeller", PROPELLER_PLANT)

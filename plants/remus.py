@@ -33,7 +33,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from plants.base import STATE_NAMES, Plant, batched_rhs, current_in_body
+from bench.plants.base import STATE_NAMES, Plant, batched_rhs, current_in_body
 
 __all__ = [
     "PAPER",
@@ -198,14 +198,14 @@ def load_parameter_sets(path: str | Path = TOML_PATH) -> tuple[dict[str, RemusPa
 
     Each ``[sets.<name>]`` holds ``coefficients`` (every field of
     :class:`RemusParams` as ``{value, unit, source}``, read strictly by the
-    helper of :func:`plants.prestero.load_parameter_sets`: an unknown or
+    helper of :func:`bench.plants.prestero.load_parameter_sets`: an unknown or
     missing coefficient, a wrong unit, a non-finite value is a one-line
     ``ValueError`` naming the file and the field), and strings ``description``,
     ``command`` (what made it), ``plant``, ``params``, ``actuators``,
     ``method``, and the table ``residuals``: ``info`` is everything but the
     coefficients.
     """
-    from plants.prestero import _entry  # the house's strict coefficient reader (one copy of it)
+    from bench.plants.prestero import _entry  # the house's strict coefficient reader (one copy of it)
 
     path = Path(path)
     where = str(path)
@@ -303,7 +303,7 @@ def rhs(t, x, u, params: RemusParams = PAPER, d=None) -> np.ndarray:
 
 def remus_kernel(psi, u, v, r, tau_u, tau_r, d_1, d_2, c_x, c_y, cd_x, cd_y,
                  M_1, M_2, M_3, X_u, Y_v, N_r, a_12, a_13, a_23):
-    """The plant's kernel (:mod:`plants.base`): eqs (1), (2), (36) in a current.
+    """The plant's kernel (:mod:`bench.plants.base`): eqs (1), (2), (36) in a current.
 
     ``(u, v)`` is the velocity over ground. In a current of earth-frame
     velocity ``(c_x, c_y)`` (m/s) the dynamics of eq (2) act on the velocity

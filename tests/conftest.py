@@ -1,5 +1,13 @@
 """Shared fixtures: the paper's full-length runs of ``smc``, simulated once per session; a fake plugin
-distribution installed for one test (:func:`install_plugin_distribution`)."""
+distribution installed for one test (:func:`install_plugin_distribution`); the ``slow`` marker on the end-to-end
+checks listed in :data:`SLOW`.
+
+``make test`` runs every test, the slow ones too, on two worker processes (``pytest -n 2 --dist loadfile``:
+a module's tests, and so its module-scoped fixtures, stay in one worker); ``pytest -m "not slow"`` leaves the
+slow ones out for a quick loop while editing. The caches the workers share (numba's compiled loops, the LQR
+designs, the NMPC's generated code, under ``$AUV_BENCH_CACHE``) are written atomically (a temporary file
+renamed into place), so two workers compiling the same loop both succeed and the second write wins.
+"""
 
 from __future__ import annotations
 
@@ -15,11 +23,39 @@ from bench.scenarios import SimSettings
 CASES = ("line", "offset-line", "circle")
 DISTURBANCES = ("none", "constant", "sinusoidal", "pulse")
 
+#: End-to-end checks of whole commands and long runs (several seconds each on 2 cores), marked ``slow``: a test
+#: file (every test in it), ``file::test`` (every parametrisation), or the start of a parametrised node id up to
+#: ``[`` and a prefix of its parameters (``...[nmpc-``). ``make test`` runs them.
+SLOW = (
+    "tests/test_api.py::test_run_matrix_is_the_metrics_table_and_writes_nothing",
+    "tests/test_controllers.py::test_every_controller_on_every_case_meets_its_claim[nmpc-",
+    "tests/test_engine.py::test_numba_equals_numpy",
+    "tests/test_examples.py",
+    "tests/test_fuzz.py::test_fuzz_suite_files",
+    "tests/test_realistic.py::test_harness_equals_the_reference_loop_saturated_rate_limited_lagged_noisy",
+    "tests/test_realistic.py::test_run_prints_and_stores_feasibility_warnings",
+    "tests/test_realistic.py::test_realistic_suite_runs_on_prestero2001_with_controllers_on_paper",
+    "tests/test_robustness.py::test_a_report_of_an_unchanged_folder_is_byte_identical",
+    "tests/test_robustness.py::test_the_memory_estimate_holds_on_a_real_run",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """The ``slow`` marker on the tests :data:`SLOW` names."""
+    def named(node: str, entry: str) -> bool:
+        if "[" in entry:  # a parametrised test, its parameters starting so
+            return node.startswith(entry)
+        return node == entry or node.startswith(entry + ("::" if entry.endswith(".py") else "["))
+
+    for item in items:
+        if any(named(item.nodeid, entry) for entry in SLOW):
+            item.add_marker(pytest.mark.slow)
+
 
 @pytest.fixture(scope="session")
 def smc_matrix():
     """``{(case, disturbance): RunResult}`` for the paper's law, 30 s runs, default steps."""
-    from controllers.smc import PaperSMC
+    from bench.controllers.smc import PaperSMC
 
     cells = [(c, d) for c in CASES for d in DISTURBANCES]
     results = simulate_batch(

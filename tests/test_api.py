@@ -56,7 +56,7 @@ def test_run_equals_the_cli_trace_and_metrics(tmp_path):
 def test_run_matrix_is_the_metrics_table_and_writes_nothing(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     df = bench.run_matrix()
-    n = len(registry.controllers.names()) * 3 * 4  # the paper suite lists its 3 cases and 4 disturbances
+    n = sum(registry.controllers.get(c).every_suite for c in registry.controllers.names()) * 3 * 4  # the paper suite lists its 3 cases and 4 disturbances
     assert len(df) == n  # 48 with the project's four laws
     assert {(c, k, d) for c in ("smc", "smc-ashrafiuon", "smc-corrected", "lqr") for k in ("line", "offset-line",
             "circle") for d in ("none", "constant", "sinusoidal", "pulse")} <= set(

@@ -2,8 +2,10 @@
 
 The import graph is read from the source with :mod:`ast` (every ``import``,
 at module level or inside a function, since a lazy import is still a
-dependency), over the three packages ``bench``, ``controllers`` and
-``plants``. ``docs/architecture.md`` describes the layers.
+dependency), over the package ``bench`` and its two subpackages whose folders sit at the root,
+``bench.controllers`` (``controllers/``) and ``bench.plants`` (``plants/``: shipped inside ``bench`` through
+the symlinks ``bench/controllers`` and ``bench/plants``, so an install adds no generic top-level name).
+``docs/architecture.md`` describes the layers.
 """
 
 from __future__ import annotations
@@ -14,29 +16,30 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("bench", "controllers", "plants")
+#: (folder at the root, its module name)
+PACKAGES = (("bench", "bench"), ("controllers", "bench.controllers"), ("plants", "bench.plants"))
 
 #: bench's rooms from the bottom of the stack up; a module may import only from its own room and the ones before
 #: it. The plugin author's interface (errors, registry, control) and the plants are the base; the project's own
 #: controllers are plugins like any other: bench finds them through the registry and never imports them.
 LAYERS = (
-    ("base", ("bench.errors", "bench.registry", "bench.control", "plants")),
+    ("base", ("bench.errors", "bench.registry", "bench.control", "bench.plants")),
     ("scenarios", ("bench.scenarios",)),
-    ("controllers", ("controllers",)),
+    ("controllers", ("bench.controllers",)),
     ("analysis", ("bench.analysis",)),
     ("sim", ("bench.sim",)),
     ("logs", ("bench.logs", "bench.datasets")),
     ("report", ("bench.report",)),
     ("studies", ("bench.studies",)),
-    ("interface", ("bench.cli", "bench.api", "bench")),
+    ("interface", ("bench.cli", "bench.api", "bench.gym", "bench")),
 )
 
 
 def _modules() -> dict[str, Path]:
     out = {}
-    for pkg in PACKAGES:
-        for path in sorted((ROOT / pkg).rglob("*.py")):
-            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    for folder, name in PACKAGES:  # rglob does not follow the symlinks bench/controllers, bench/plants
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            parts = name.split(".") + list(path.relative_to(ROOT / folder).with_suffix("").parts)
             if parts[-1] == "__init__":
                 parts = parts[:-1]
             out[".".join(parts)] = path
@@ -158,4 +161,19 @@ def test_bench_top_level_is_small():
     top = sorted(p.name for p in (ROOT / "bench").glob("*.py"))
     assert len(top) <= 6, top
     rooms = sorted(p.name for p in (ROOT / "bench").iterdir() if (p / "__init__.py").is_file())
-    assert rooms == ["analysis", "cli", "logs", "report", "scenarios", "sim", "studies"]
+    assert rooms == ["analysis", "cli", "controllers", "gym", "logs", "plants", "report", "scenarios", "sim", "studies"]
+    # controllers/ and plants/ sit at the root and are bench's subpackages through symlinks (docs/robustness.md)
+    assert all((ROOT / "bench" / d).is_symlink() and (ROOT / "bench" / d).resolve() == ROOT / d
+               for d in ("controllers", "plants"))
+
+
+def test_no_module_imports_the_folders_as_top_level_packages():
+    # an install ships controllers/ and plants/ only as bench.controllers and bench.plants: `import controllers`
+    # works in a checkout (the root is on sys.path) but not from a wheel, and would load a second copy of a law
+    bare = []
+    for module, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module] if isinstance(node, ast.ImportFrom) and not node.level and node.module else [])
+            bare += [f"{module}: {n}" for n in names if n.split(".")[0] in ("controllers", "plants")]
+    assert bare == []

@@ -23,8 +23,8 @@ from bench.control import Information
 from bench.scenarios import SimSettings, reference_kernel
 from bench.scenarios.gains import load_gains
 from bench.sim.harness import simulate_batch
-from controllers.backstepping import BacksteppingController, BacksteppingGains, reversing_speed
-from plants.remus import PAPER, PARAMETER_SETS, rhs
+from bench.controllers.backstepping import BacksteppingController, BacksteppingGains, reversing_speed
+from bench.plants.remus import PAPER, PARAMETER_SETS, rhs
 
 REMUS_GAINS = "datasets/gains/backstepping-remus.toml"
 #: Gains away from the defaults and from each other, so that no term hides behind another's value.

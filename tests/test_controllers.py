@@ -26,8 +26,8 @@ from bench.sim.engine import jit_function
 from bench.sim.harness import simulate_batch
 from bench.analysis.metrics import position_error
 from bench.scenarios import SimSettings, reference_kernel
-from controllers.baselines import AshrafiuonGains, AshrafiuonSMC, CorrectedGains, CorrectedSMC
-from controllers.lqr import (
+from bench.controllers.baselines import AshrafiuonGains, AshrafiuonSMC, CorrectedGains, CorrectedSMC
+from bench.controllers.lqr import (
     ERROR_NAMES,
     LQRController,
     LQRGains,
@@ -37,8 +37,8 @@ from controllers.lqr import (
     lqr_law,
     reference_motion,
 )
-from controllers.smc import PaperSMC, SMCGains
-from plants.remus import PAPER, rhs
+from bench.controllers.smc import PaperSMC, SMCGains
+from bench.plants.remus import PAPER, rhs
 
 CONTROLLERS = registry.controllers.names()
 CASES = registry.cases.names()
@@ -258,7 +258,7 @@ def test_lqr_gain_is_control_lqr_for_the_documented_weights_and_closed_loop_is_h
 
 
 def test_lqr_designs_once_per_distinct_reference_and_logs_them(monkeypatch, tmp_path):
-    import controllers.lqr as lqr_module
+    import bench.controllers.lqr as lqr_module
 
     monkeypatch.setenv("AUV_BENCH_CACHE", str(tmp_path))  # an empty design cache: every distinct design is made
 
@@ -296,7 +296,7 @@ def test_lqr_refuses_a_reference_that_does_not_move():
 def test_lqr_schedules_on_the_curvature_of_a_reference_without_a_constant_trim():
     """An ellipse (speed and turn rate vary): one design per curvature of a uniform grid spanning it; at a
     grid point the scheduled law is that point's fixed law (the hat weights are 1 and 0 there)."""
-    from controllers.lqr import SCHEDULE_POINTS, ScheduledDesign, lqr_fixed
+    from bench.controllers.lqr import SCHEDULE_POINTS, ScheduledDesign, lqr_fixed
 
     ellipse = np.array([0.0, 1.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, -math.pi / 2])  # x = t + 2 cos t, y = sin t
     ctrl = LQRController()

@@ -8,14 +8,14 @@ import sys
 
 import numpy as np
 
-from controllers.lqr import LQRGains, cached_design, design_cache_key, design_lqr
-from plants.remus import PAPER, PRESTERO2001
+from bench.controllers.lqr import LQRGains, cached_design, design_cache_key, design_lqr
+from bench.plants.remus import PAPER, PRESTERO2001
 
 PROBE = """
 import sys, json
 import numpy as np
 from bench import registry
-from controllers.lqr import LQRController
+from bench.controllers.lqr import LQRController
 c = LQRController()
 c.design(np.stack([registry.cases.get(n).coefficients() for n in ("line", "offset-line", "circle")], axis=1))
 print(json.dumps({"control": "control" in sys.modules, "args": c.kernel_args().tolist()}))
@@ -76,7 +76,7 @@ from bench import registry
 from bench.control import RunContext
 from bench.scenarios import SimSettings
 from bench.scenarios.operation import load_actuators
-from controllers.lqr import LQRPlantController
+from bench.controllers.lqr import LQRPlantController
 plant = registry.plants.get("remus-prestero")
 act = load_actuators("datasets/actuators/remus-prestero.toml")
 c = LQRPlantController()

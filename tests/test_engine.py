@@ -12,8 +12,8 @@ from bench import registry
 from bench.sim.harness import simulate, simulate_batch
 from bench.analysis.metrics import PATH_FRAME_COLUMNS, run_metrics
 from bench.scenarios import SimSettings
-from controllers.smc import PaperSMC, smc_law
-from plants.remus import PAPER
+from bench.controllers.smc import PaperSMC, smc_law
+from bench.plants.remus import PAPER
 
 CASES = ("line", "offset-line", "circle")
 DISTURBANCES = ("none", "constant", "sinusoidal", "pulse")

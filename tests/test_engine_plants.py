@@ -23,9 +23,9 @@ from bench.control import Controller, RunContext
 from bench.errors import InputError
 from bench.scenarios import SimSettings
 from bench.sim.harness import TRACE_COLUMNS, simulate, simulate_batch
-from controllers.smc import PaperSMC
-from plants.base import Plant
-from plants.remus import PAPER, REMUS_3DOF, remus_kernel
+from bench.controllers.smc import PaperSMC
+from bench.plants.base import Plant
+from bench.plants.remus import PAPER, REMUS_3DOF, remus_kernel
 
 from test_engine import assert_same_run
 
@@ -166,7 +166,7 @@ def test_time_varying_current_numba_equals_numpy_and_matches_dop853():
 
 
 def test_without_a_current_the_kernel_is_the_paper_rhs_bit_for_bit():
-    from plants.remus import remus_rhs
+    from bench.plants.remus import remus_rhs
 
     rng = np.random.default_rng(3)
     args = rng.normal(size=(8, 1000))
@@ -246,7 +246,7 @@ class ComputeOnlySMC(PaperSMC):
 
     def compute(self, t, x, ref, z):
         from bench.control import ControlOutput
-        from controllers.smc import smc_law
+        from bench.controllers.smc import smc_law
 
         with np.errstate(invalid="ignore", divide="ignore"):
             out = smc_law(*x, *z, *ref, *self.kernel_args())

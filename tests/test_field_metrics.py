@@ -17,7 +17,8 @@ def _trace(t, x, y, psi, x_d, y_d):
 
 
 def test_path_frame_errors_on_a_diagonal_line():
-    """Reference along 45 deg at sqrt(2) m/s; the vehicle 0.3 m ahead and 0.2 m to the left, heading off by 0.1 rad."""
+    """Reference along 45 deg at sqrt(2) m/s (north-east in NED); the vehicle 0.3 m ahead and 0.2 m to starboard
+    (south-east of the path; the left of the path in the paper's mirrored x-y plots), heading off by 0.1 rad."""
     t = np.linspace(0.0, 30.0, 3001)
     g = math.pi / 4
     x_d, y_d = t, t
@@ -43,7 +44,7 @@ def test_path_frame_errors_on_the_circle():
     t = np.linspace(0.0, 30.0, 3001)
     x_d, y_d = np.cos(t), np.sin(t)
     e_s, e_n, _ = path_errors(_trace(t, 1.1 * x_d, 1.1 * y_d, t, x_d, y_d))
-    np.testing.assert_allclose(e_n, -0.1, atol=1e-5)  # outside a left turn: right of the path
+    np.testing.assert_allclose(e_n, -0.1, atol=1e-5)  # outside a turn to starboard (NED): to port of the path
     np.testing.assert_allclose(e_s, 0.0, atol=1e-5)
 
 

@@ -19,8 +19,8 @@ from bench.control import ControlOutput, Controller
 from bench.sim.engine import jit_function
 from bench.sim.harness import TRACE_COLUMNS, simulate, simulate_batch
 from bench.scenarios import SimSettings, reference_kernel
-from controllers.smc import PaperSMC
-from plants.remus import PAPER, remus_rhs
+from bench.controllers.smc import PaperSMC
+from bench.plants.remus import PAPER, remus_rhs
 
 CASES = ("line", "offset-line", "circle")
 STEPS = (0.004, 0.002, 0.001)  # s: dt = control period

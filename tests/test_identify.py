@@ -18,7 +18,7 @@ import pytest
 from bench.cli import main
 from bench.scenarios.suites import resolve_suite
 from bench.studies import identify as ident
-from plants.remus import PAPER, PARAMETER_SETS, PRESTERO2001, SET_INFO, TOML_PATH, RemusParams, load_parameter_sets
+from bench.plants.remus import PAPER, PARAMETER_SETS, PRESTERO2001, SET_INFO, TOML_PATH, RemusParams, load_parameter_sets
 
 ROOT = Path(__file__).resolve().parents[1]
 COEFFS = ("m", "I_z", "X_u", "Y_v", "N_r", "X_udot", "Y_vdot", "N_rdot")
@@ -119,7 +119,7 @@ def test_the_suite_remus_designs_on_the_identified_set_and_the_paper_suite_does_
 
 def test_the_set_file_is_package_data():
     with open(ROOT / "pyproject.toml", "rb") as fh:
-        data = tomllib.load(fh)["tool"]["setuptools"]["package-data"]["plants"]
+        data = tomllib.load(fh)["tool"]["setuptools"]["package-data"]["bench.plants"]
     assert any(TOML_PATH.match(glob) for glob in data) and TOML_PATH.parent.name == "plants"
 
 

@@ -23,7 +23,7 @@ from bench.scenarios import SimSettings
 from bench.scenarios.operation import Noise, parse_noise
 from bench.sim.harness import simulate_batch
 from bench.sim.noise import standard_draws
-from controllers.smc import PaperSMC
+from bench.controllers.smc import PaperSMC
 
 DURATION = 2.0
 TC = 0.01  # control period (s): the trace is logged at every sample (100 Hz)

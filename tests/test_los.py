@@ -22,8 +22,8 @@ from bench.control import Information, check_controller
 from bench.scenarios import reference_kernel
 from bench.scenarios.gains import gain_overrides, load_gains
 from bench.sim.harness import rk4_step
-from controllers.los import LOSController, LOSGains
-from plants.remus import PAPER, PRESTERO2001
+from bench.controllers.los import LOSController, LOSGains
+from bench.plants.remus import PAPER, PRESTERO2001
 
 P = np.array(PAPER.coefficients())[:, None]
 D0 = np.zeros((16, 1))

@@ -15,9 +15,9 @@ from bench.scenarios import SimSettings
 from bench.scenarios.gains import load_gains
 from bench.scenarios.operation import load_actuators
 from bench.sim.harness import simulate_batch
-from controllers.lqi import LQIController, LQIGains, design_lqi, lqi_law
-from controllers.lqr import LQRController, LQRPlantController, error_dynamics, error_system, find_trim
-from plants.remus import PAPER, PARAMETER_SETS
+from bench.controllers.lqi import LQIController, LQIGains, design_lqi, lqi_law
+from bench.controllers.lqr import LQRController, LQRPlantController, error_dynamics, error_system, find_trim
+from bench.plants.remus import PAPER, PARAMETER_SETS
 
 IDENTIFIED = PARAMETER_SETS["prestero-identified"]
 #: REMUS-scale gains: the file the suite remus is to name for lqi.
@@ -31,8 +31,8 @@ def _reference(case: str) -> np.ndarray:
 
 
 def _closed_loop(case, model, gains):
-    """The path-frame error system of :func:`controllers.lqr.error_system` (built on :func:`plants.remus.as_iosys`)
-    closed by the kernel :func:`controllers.lqi.lqi_law` itself: states ``(e_s, e_n, theta, u, v, r, z_s, z_n)``.
+    """The path-frame error system of :func:`bench.controllers.lqr.error_system` (built on :func:`bench.plants.remus.as_iosys`)
+    closed by the kernel :func:`bench.controllers.lqi.lqi_law` itself: states ``(e_s, e_n, theta, u, v, r, z_s, z_n)``.
 
     The reference sample is taken at the origin with its tangent along x (the path frame is then the earth frame):
     ``(x_d, y_d) = 0``, velocity ``(V, 0)``, acceleration ``(0, V omega)``, jerk ``(-V omega^2, 0)``. Returns the
@@ -179,7 +179,7 @@ def test_lqi_gains_map_back_from_the_logged_diagonals():
 
 def test_design_lqi_contains_the_lqr_error_system():
     """The augmented design linearises the same error system as lqr (same A, B, trim) and only adds K_z."""
-    from controllers.lqr import design_lqr
+    from bench.controllers.lqr import design_lqr
 
     a, b = design_lqr(1.0, 0.0), design_lqi(1.0, 0.0)
     np.testing.assert_array_equal(a.A, b.A)

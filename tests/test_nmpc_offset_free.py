@@ -1,7 +1,7 @@
 """Offset-free NMPC (issue 17 section 3): the disturbance EKF, the detectability check, the trim check, a REMUS cell.
 
 Oracles: the nominal model simulated with a known constant current and input
-disturbance through the plant's own kernel (:func:`plants.remus.remus_kernel`,
+disturbance through the plant's own kernel (:func:`bench.plants.remus.remus_kernel`,
 a fine RK4 independent of the EKF's one-step predictor) must be recovered by the
 EKF (E3); Pannocchia and Rawlings' rank condition (E2) counted by hand (the
 disturbances enter only the three velocity equations); the trim (E4) of the
@@ -20,9 +20,9 @@ from bench import registry
 from bench.scenarios import SimSettings
 from bench.scenarios.operation import load_actuators
 from bench.sim.harness import simulate_batch
-from controllers.nmpc import NMPCController, NMPCGains
-from controllers.nmpc_estimator import DisturbanceEKF, detectability_rank, trim
-from plants.remus import PAPER, remus_kernel
+from bench.controllers.nmpc import NMPCController, NMPCGains
+from bench.controllers.nmpc_estimator import DisturbanceEKF, detectability_rank, trim
+from bench.plants.remus import PAPER, remus_kernel
 
 IDENTIFIED = registry.plants.get("remus-3dof").params("prestero-identified")
 REMUS_GAINS = "datasets/gains/nmpc-remus.toml"

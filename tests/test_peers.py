@@ -15,8 +15,8 @@ from bench.analysis.metrics import position_error
 from bench.scenarios import SimSettings
 from bench.scenarios.operation import Actuators
 from bench.sim.harness import simulate_batch
-from controllers.nmpc import NMPCController, NMPCGains, cache_key
-from plants.remus import PAPER, PRESTERO2001
+from bench.controllers.nmpc import NMPCController, NMPCGains, cache_key
+from bench.plants.remus import PAPER, PRESTERO2001
 
 CASES = ("line", "offset-line", "circle")
 
@@ -107,7 +107,7 @@ def test_nmpc_failed_solve_is_a_status_not_a_crash(monkeypatch):
     """A QP that fails keeps the plan (status 2); max_failures in a row end the run singular, with a message."""
     monkeypatch.setattr(NMPCController, "_solve_qp", lambda self, *a, **k: None)
     settings = SimSettings(duration=1.0)
-    ctrl, runs = _nmpc_runs(settings, cases=("line",), max_failures=3)
+    ctrl, runs = _nmpc_runs(settings, cases=("line",), max_failures=3, solver="qpoases")
     r = runs["line"]
     assert r.status == "singular"
     assert r.t_end == pytest.approx(0.10)  # failures at 0, 0.05, 0.10 s

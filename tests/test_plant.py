@@ -11,7 +11,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from bench.sim.harness import rk4_step
-from plants.remus import PAPER, PRESTERO2001, RemusParams, as_iosys, rhs
+from bench.plants.remus import PAPER, PRESTERO2001, RemusParams, as_iosys, rhs
 
 
 def test_surge_decay_matches_analytic_solution():
@@ -202,6 +202,6 @@ def test_as_iosys_simulates_the_analytic_disturbed_surge():
 
 
 def test_importing_the_plant_and_the_lqr_does_not_import_python_control():
-    code = "import sys, plants.remus, controllers.lqr; print('control' in sys.modules)"
+    code = "import sys, bench.plants.remus, bench.controllers.lqr; print('control' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -37,7 +37,9 @@ def test_the_shipped_variant_gains_resolve_outside_the_checkout(tmp_path, monkey
     from bench.studies.leaderboard import load_leaderboard
 
     monkeypatch.chdir(tmp_path)  # no datasets/ or reports/ here
-    lb = load_leaderboard("leaderboard")
+    (tmp_path / "shipped.toml").write_text('suites = ["paper"]\ncontrollers = ["smc@tuned"]\n[variants]\n'
+                                           '"smc@tuned" = "datasets/gains/smc-tuned-offset-line.toml"\n')
+    lb = load_leaderboard(tmp_path / "shipped.toml")  # a data-folder path, as a shipped file names one
     v = lb.sweeps[0].variant("smc@tuned")
     assert Path(v.gains_file).is_file() and "reports" not in Path(v.gains_file).parts
     # the shipped copy holds the tuning report's gains
@@ -61,7 +63,7 @@ def test_the_shipped_variant_gains_resolve_outside_the_checkout(tmp_path, monkey
 def one_broken_plugin(tmp_path, monkeypatch):
     """The controllers' registry holding only a distribution's two entry points: a law, and one that fails."""
     return install_plugin_distribution(tmp_path, monkeypatch, "h11_laws", '''
-        from controllers.smc import PaperSMC
+        from bench.controllers.smc import PaperSMC
 
         class GoodLaw(PaperSMC):
             """A law that loads."""
@@ -254,6 +256,27 @@ def test_a_library_warning_is_one_line_on_the_bench_console(tmp_path):
     assert done.returncode == 0
     assert done.stderr.splitlines() == ["bench: warning: smc: kernel does not compile with numba (TypingError: x); "
                                         "running on the numpy engine"]
+
+
+def _warn_in_worker() -> int:
+    import warnings
+
+    warnings.warn("smc: kernel does not compile with numba (TypingError: x); running on the numpy engine",
+                  RuntimeWarning)
+    return 1
+
+
+def test_a_warning_in_a_sweep_worker_is_one_line_too(capfd):
+    from bench.studies.sweep import executor_for
+
+    pool = executor_for("local", workers=2).pool()  # the processes a sweep's chunks run in
+    try:
+        assert pool.submit(_warn_in_worker).result(timeout=120) == 1
+    finally:
+        pool.shutdown(wait=True)
+    lines = [ln for ln in capfd.readouterr().err.splitlines() if ln.strip()]
+    assert lines == ["bench: warning: smc: kernel does not compile with numba (TypingError: x); "
+                     "running on the numpy engine"]
 
 
 def test_a_sweep_page_names_its_command_without_an_absolute_path(tmp_path, monkeypatch):

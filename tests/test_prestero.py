@@ -31,7 +31,7 @@ from bench.scenarios.tables import data_dir
 from bench.sim.engine import jit_function
 from bench.sim.harness import simulate, simulate_batch
 from bench.studies.manoeuvre import pull_out, turning_circle, zigzag
-from plants.prestero import (PRESTERO, PRESTERO_PLANT, load_parameter_sets, prestero_allocate, prestero_forces,
+from bench.plants.prestero import (PRESTERO, PRESTERO_PLANT, load_parameter_sets, prestero_allocate, prestero_forces,
                              prestero_kernel, prestero_still_water, rhs, steady_turn, sway_yaw_linearisation)
 
 PLANT = registry.plants.get("remus-prestero")
@@ -203,7 +203,7 @@ def test_numba_equals_numpy_on_this_plant_with_actuators_and_a_current():
 
 
 def test_the_coefficient_file_is_read_strictly(tmp_path):
-    good = (PRESTERO_PLANT.parameter_sets and __import__("plants.prestero", fromlist=["x"]).TOML_PATH).read_text()
+    good = (PRESTERO_PLANT.parameter_sets and __import__("bench.plants.prestero", fromlist=["x"]).TOML_PATH).read_text()
     bad = tmp_path / "bad.toml"
     bad.write_text(good.replace('unit = "kg/m", source = "[P] axial', 'unit = "kg", source = "[P] axial'))
     with pytest.raises(ValueError, match=r"'X_uu.unit': found 'kg', expected 'kg/m'"):

@@ -38,14 +38,14 @@ from bench.scenarios import (
     resolve_suite,
 )
 from bench.logs.traces import read_trace
-from plants.remus import PAPER, PARAMETER_SETS, PRESTERO2001
+from bench.plants.remus import PAPER, PARAMETER_SETS, PRESTERO2001
 
 REMUS = resolve_suite("realistic").simulation.actuators  # the remus-limits preset
 
 
 def test_every_remus_preset_has_one_rudder_limit():
     """remus-limits bounds the moment that remus-prestero's 15 deg rudder gives at 1.5 m/s (|N_uudr| u0^2 delta)."""
-    from plants.prestero import PRESTERO
+    from bench.plants.prestero import PRESTERO
     prestero = resolve_suite("remus").simulation.actuators
     assert prestero.tau_r_max == pytest.approx(math.radians(15), abs=1e-4)
     assert REMUS.tau_r_max == pytest.approx(abs(PRESTERO.N_uudr) * 1.5 ** 2 * prestero.tau_r_max, abs=0.005)
@@ -173,7 +173,7 @@ def _reference_loop(ctrl, case, dist, params, settings: SimSettings, duration: f
     P = np.asarray(P)[:, None]
     # what the harness tells the law (a law that declares model = "plant" designs on these params)
     from bench.control import RunContext
-    from plants.remus import REMUS_3DOF
+    from bench.plants.remus import REMUS_3DOF
     ctrl.prepare(RunContext(REMUS_3DOF, (params,), settings, Tc, Tc))
     ctrl.design(R)
     z = ctrl.reset(1)
@@ -316,7 +316,7 @@ def test_suites_parse_and_all_is_the_paper_suite():
     assert tuple(a)[1:] == tuple(b)[1:] and [c.name for c in a.controllers] == [c.name for c in b.controllers]
     # every registered law x the paper's 3 cases x its 4 disturbances (48 with the project's own four laws; more
     # with extra plugins); the missions and currents are registered too, but the paper suite lists its own
-    n_laws = len(registry.controllers.names())
+    n_laws = sum(registry.controllers.get(n).every_suite for n in registry.controllers.names())
     assert [c.id for c in a.cases] == ["circle", "line", "offset-line"]
     assert [d.id for d in a.disturbances] == ["constant", "none", "pulse", "sinusoidal"]
     assert len(a.controllers) * len(a.cases) * len(a.disturbances) == n_laws * 3 * 4

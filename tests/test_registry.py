@@ -49,7 +49,7 @@ def test_project_plugins_come_through_entry_points():
 def fake_distribution(tmp_path, monkeypatch):
     """A distribution 'fake-auv-plugin' on sys.path declaring a controller and a broken one."""
     (tmp_path / "fake_auv_plugin.py").write_text(textwrap.dedent("""
-        from controllers.smc import PaperSMC
+        from bench.controllers.smc import PaperSMC
 
         class FakeController(PaperSMC):
             name = "fake"
@@ -93,7 +93,7 @@ def test_a_broken_plugin_is_reported_with_its_distribution(fake_distribution):
 
 
 def test_resolve_accepts_a_name_or_an_object():
-    from controllers.smc import PaperSMC
+    from bench.controllers.smc import PaperSMC
 
     assert registry.controllers.resolve("smc") is PaperSMC
     assert registry.controllers.resolve(PaperSMC) is PaperSMC

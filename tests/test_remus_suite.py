@@ -22,9 +22,9 @@ from bench.scenarios.operation import parse_actuators
 from bench.scenarios.suites import resolve_suite
 from bench.sim.harness import simulate_batch
 from bench.studies.matrix import plan_runs, resolve_model
-from controllers.lqr import LQRPlantController
-from plants.prestero import steady_turn
-from plants.remus import PARAMETER_SETS
+from bench.controllers.lqr import LQRPlantController
+from bench.plants.prestero import steady_turn
+from bench.plants.remus import PARAMETER_SETS
 
 
 def test_the_remus_suite_plans_the_missions_on_the_plant_with_the_paper_model():

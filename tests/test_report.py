@@ -29,8 +29,8 @@ from bench.analysis.table import metrics_table
 from bench.logs.results import load_runs
 from bench.scenarios import SimSettings
 from bench.logs.traces import read_trace, stored_pair, write_trace
-from controllers.baselines import AshrafiuonSMC
-from controllers.smc import PaperSMC
+from bench.controllers.baselines import AshrafiuonSMC
+from bench.controllers.smc import PaperSMC
 
 CASES = ("line", "offset-line", "circle")
 DISTURBANCES = ("none", "constant")

@@ -168,7 +168,7 @@ def test_a_second_run_into_a_locked_folder_is_refused(tmp_path, capsys):
 
 
 def test_traces_of_controllers_not_installed_are_listed(tmp_path, capsys):
-    from controllers.smc import PaperSMC
+    from bench.controllers.smc import PaperSMC
 
     class Gone(PaperSMC):
         """A law installed for a while."""
@@ -216,7 +216,7 @@ def test_the_memory_estimate_holds_on_a_real_run(tmp_path):
             f"'--out', {str(tmp_path / 'o')!r}, '-q']); "
             "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)")
     idle = ("import resource; import bench.studies.matrix, bench.logs.mcap_io, bench.logs.recordings, rerun; "
-            "from controllers.smc import PaperSMC; print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)")
+            "from bench.controllers.smc import PaperSMC; print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)")
     peak = int(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                               cwd=tmp_path).stdout.split()[-1])
     base = int(subprocess.run([sys.executable, "-c", idle], capture_output=True, text=True, check=True).stdout)
@@ -322,7 +322,7 @@ def test_scenario_and_gains_files_list_their_keys(tmp_path):
     g.write_text("controler = 'smc'\n")
     with pytest.raises(ValueError) as info:
         load_gains(g)
-    assert _unknown_key_list(info.value) == {"controller", "gains", "tune"}
+    assert _unknown_key_list(info.value) == {"controller", "gains", "tune", "tuning"}
 
 
 # ---------------------------------------------------------------------------
@@ -333,7 +333,7 @@ def broken_plugins(tmp_path, monkeypatch):
     """A distribution declaring a working law, one that fails to import, and one whose names disagree."""
     return install_plugin_distribution(tmp_path, monkeypatch, "extra_auv_laws", '''
         from bench.registry import controllers
-        from controllers.smc import PaperSMC
+        from bench.controllers.smc import PaperSMC
 
         class ExtraLaw(PaperSMC):
             """An extra law: the paper's, under another name."""
@@ -457,14 +457,20 @@ def test_gains_template_is_accepted_and_every_listed_gain_is_settable(tmp_path, 
 # ---------------------------------------------------------------------------
 def test_pyproject_lists_every_package_and_ships_the_data():
     conf = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    found = sorted(".".join(p.parent.relative_to(ROOT).parts) for pkg in ("bench", "controllers", "plants")
-                   for p in (ROOT / pkg).rglob("__init__.py"))
+    found = sorted(".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "bench").rglob("__init__.py"))
+    found += sorted(".".join(("bench",) + p.parent.relative_to(ROOT).parts) for pkg in ("controllers", "plants")
+                    for p in (ROOT / pkg).rglob("__init__.py"))  # shipped inside bench (symlinks): no generic name
+    found = sorted(found)
     listed = conf["packages"]
     assert [p for p in listed if not p.startswith("auv_bench_data")] == sorted(found)
     assert (ROOT / "auv_bench_data").is_symlink() and (ROOT / "auv_bench_data").resolve() == (ROOT / "datasets")
     shipped = {f"auv_bench_data.{d.name}" for d in (ROOT / "datasets").iterdir() if d.is_dir() and
                list(d.glob("*.toml"))}
-    assert shipped <= set(listed) and all(conf["package-data"][p] == ["*.toml"] for p in shipped)
+    assert shipped <= set(listed) and all(conf["package-data"][p][0] == "*.toml" for p in shipped)
+    # a data folder with subfolders of TOML files ships them too (datasets/gains/<suite>/<law>.toml: bench tune)
+    nested = {f"auv_bench_data.{d.parent.name}" for d in (ROOT / "datasets").glob("*/*") if d.is_dir()
+              and list(d.glob("*.toml"))}
+    assert all("*/*.toml" in conf["package-data"][p] for p in nested), nested
     assert "hypothesis" in " ".join(tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
                                     ["optional-dependencies"]["test"])
     assert "wheel-check" in (ROOT / "Makefile").read_text() and (ROOT / ".ci/run").read_text().strip().endswith(
@@ -659,7 +665,7 @@ def test_perf_profiles_hold_no_absolute_path():
     import sys
 
     from bench.studies.perf import _profile_call
-    from controllers.smc import PaperSMC
+    from bench.controllers.smc import PaperSMC
 
     text = _profile_call(lambda: [PaperSMC().config() for _ in range(20)], n=40)
     repo = str(Path(__file__).resolve().parents[1])

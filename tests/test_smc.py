@@ -12,8 +12,8 @@ from bench.sim.harness import rk4_step
 from bench.analysis.metrics import position_error
 from bench.scenarios import reference_kernel
 from bench.logs.traces import read_trace
-from controllers.smc import PaperSMC, SlidingModeController
-from plants.remus import PAPER
+from bench.controllers.smc import PaperSMC, SlidingModeController
+from bench.plants.remus import PAPER
 
 SMC_LAWS = [n for n in registry.controllers.names() if issubclass(registry.controllers.get(n), SlidingModeController)]
 

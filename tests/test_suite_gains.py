@@ -14,7 +14,7 @@ from bench.scenarios.suites import gains_file_path, load_suite, resolve_suite
 from bench.scenarios.tables import data_dir
 from bench.studies.leaderboard import load_leaderboard
 from bench.studies.matrix import plan_runs
-from plants.remus import PARAMETER_SETS
+from bench.plants.remus import PARAMETER_SETS
 
 LOS_REMUS = data_dir() / "gains" / "los-remus.toml"
 
@@ -111,8 +111,9 @@ def test_the_leaderboard_runs_each_suite_on_its_own_plant_cases_gains_and_model(
     _, paper_los = load_gains(data_dir() / "gains" / "los-paper.toml")
     assert dict(paper.variant("los").overrides) == paper_los  # the paper suite: LOS's paper-scale file
     assert paper.variant("los").build().gains == type(paper.variant("los").build())().gains  # = the defaults
-    # a variant keeps its own file
-    assert remus.variant("smc@tuned").gains_file == "datasets/gains/smc-tuned-offset-line.toml"
+    # a tuned entry keeps its own file (datasets/gains/<suite>/<law>.toml), never the suite's
+    if "smc@tuned" in remus.controllers:
+        assert Path(remus.variant("smc@tuned").gains_file).parts[-2:] == ("remus", "smc.toml")
     # the plant dispersion is each plant's own: Prestero's quadratic drag, added mass and lift terms
     assert paper.plant.coefficients == ("X_u", "Y_v", "N_r", "X_udot", "Y_vdot", "N_rdot")
     assert remus.plant.coefficients == ("X_uu", "Y_vv", "N_rr", "X_udot", "Y_vdot", "N_rdot", "Y_uv", "N_uv",

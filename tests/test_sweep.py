@@ -109,7 +109,7 @@ def test_a_row_equals_the_same_run_alone(reference):
     assert dist.d_1.cos_amplitude == pytest.approx(0.15 * d.amplitude_factors[0])
     assert dist.d_2.phase == pytest.approx(d.phase_shifts[1])
     params = spec.params.scaled(**d.plant_factors)
-    from controllers.smc import PaperSMC
+    from bench.controllers.smc import PaperSMC
 
     r = simulate(PaperSMC(), case, dist, params, spec.simulation, np.add(case.initial_state, d.initial_offset))
     expected = run_metrics(r.trace, r.control_stats, r.status, spec.duration, spec.metrics.band,

@@ -24,6 +24,9 @@ peak_tau_u, _r     max |tau| on the control grid              N, N m
 tv_tau_u, _r       sum |tau[k+1] - tau[k]| on the control grid N, N m
 sat_frac_u, _r     sat_n / K: fraction of the control steps   1
                    with |tau_cmd[k]| > tau_max
+cmd_beyond_limit_u sat_n / K, the same share under the name  1
+  , _r             the tables read (the COMMAND beyond the
+                   actuator's limit; 0 with no limit)
 =================  =========================================  ===========
 
 ``tau[k]`` is the *commanded* control of control step ``k`` (``tau_*_cmd``; the
@@ -40,7 +43,12 @@ The field's metrics (issue 13), in the reference's *path frame*: at each
 logged sample the path angle ``gamma_p = atan2(y_d', x_d')`` and
 
     e_s =  cos(gamma_p) (x - x_d) + sin(gamma_p) (y - y_d)     along-track error (m)
-    e_n = -sin(gamma_p) (x - x_d) + cos(gamma_p) (y - y_d)     cross-track error (m, left positive)
+    e_n = -sin(gamma_p) (x - x_d) + cos(gamma_p) (y - y_d)     cross-track error (m, starboard positive)
+
+(``x`` north, ``y`` east, NED: heading north, ``e_n > 0`` is a vehicle east of
+the reference, to starboard of the path. The paper's x-y plots, ``x`` right and
+``y`` up, show the NED plane mirrored (seen from below): there the same side
+appears on the left of the direction of travel.)
 
 =========================  ================================================  ==========
 column                     formula                                           unit
@@ -62,6 +70,12 @@ compute_time_median, _max  wall time of the law per control step at which   s
                            no per-step clock resolves: ``bench perf``)
 =========================  ================================================  ==========
 
+The whole-mission columns (:data:`bench.analysis.path.PATH_COLUMNS`: the
+distance to the reference *path* after the acquisition, the lag along it, the
+time in the tube, the propulsion energy, the navigation error) need the trace:
+:func:`trace_metrics` returns them with these; :data:`TABLE_METRIC_COLUMNS`
+is every column of ``metrics.csv``.
+
 In the trace-based path ``gamma_p`` comes from the logged reference by
 second-order finite differences (:func:`numpy.gradient`); the engine's online
 accumulators use the reference's exact derivative: the two agree to the
@@ -75,17 +89,19 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from bench.analysis.path import PATH_COLUMNS, PATH_UNITS, mission_metrics
 from bench.scenarios.operation import Actuators
 
-__all__ = ["METRIC_COLUMNS", "METRIC_UNITS", "IDENTITY_COLUMNS", "PATH_FRAME_COLUMNS", "SUCCESS_TUBE", "control_metrics",
-           "finish_metrics", "first_time_within", "path_errors", "position_error", "run_metrics", "saturation_fraction", "saturation_fraction_from_stats",
-           "saturation_fractions", "trapezoid"]
+__all__ = ["METRIC_COLUMNS", "METRIC_UNITS", "IDENTITY_COLUMNS", "PATH_COLUMNS", "PATH_FRAME_COLUMNS", "SUCCESS_TUBE",
+           "TABLE_METRIC_COLUMNS", "control_metrics", "finish_metrics", "first_time_within", "path_errors",
+           "position_error", "run_metrics", "saturation_fraction", "saturation_fraction_from_stats",
+           "saturation_fractions", "trace_metrics", "trapezoid"]
 
 IDENTITY_COLUMNS = ("controller", "case", "disturbance", "status", "message", "t_end")
 METRIC_COLUMNS = (
     "iae", "ise", "itae", "rms_error", "max_error", "settling_time", "ss_rms_error", "ss_max_error",
     "ss_max_abs_r", "effort_u", "effort_r", "peak_tau_u", "peak_tau_r", "tv_tau_u", "tv_tau_r",
-    "sat_frac_u", "sat_frac_r",
+    "sat_frac_u", "sat_frac_r", "cmd_beyond_limit_u", "cmd_beyond_limit_r",
     "ct_rms_error", "ct_max_error", "at_rms_error", "at_max_error", "ss_ct_rms_error", "ss_ct_max_error",
     "ss_at_rms_error", "ss_at_max_error", "ss_heading_misalignment", "smooth_u", "smooth_r", "success",
     "compute_time_median", "compute_time_max",
@@ -95,10 +111,14 @@ METRIC_UNITS = {
     "settling_time": "s", "ss_rms_error": "m", "ss_max_error": "m", "ss_max_abs_r": "rad/s",
     "effort_u": "N^2 s", "effort_r": "N^2 m^2 s", "peak_tau_u": "N", "peak_tau_r": "N m",
     "tv_tau_u": "N", "tv_tau_r": "N m", "sat_frac_u": "1", "sat_frac_r": "1",
+    "cmd_beyond_limit_u": "1", "cmd_beyond_limit_r": "1",
     "ct_rms_error": "m", "ct_max_error": "m", "at_rms_error": "m", "at_max_error": "m", "ss_ct_rms_error": "m",
     "ss_ct_max_error": "m", "ss_at_rms_error": "m", "ss_at_max_error": "m", "ss_heading_misalignment": "1",
     "smooth_u": "N/s", "smooth_r": "N m/s", "success": "1", "compute_time_median": "s", "compute_time_max": "s",
-}
+} | PATH_UNITS
+#: Every metric column of ``metrics.csv``: :data:`METRIC_COLUMNS` (also accumulated online by the engine) and
+#: the whole-mission columns of :mod:`bench.analysis.path` (from the trace).
+TABLE_METRIC_COLUMNS = METRIC_COLUMNS + PATH_COLUMNS
 #: The columns in the reference's path frame (their trace-based path differentiates the logged reference).
 PATH_FRAME_COLUMNS = ("ct_rms_error", "ct_max_error", "at_rms_error", "at_max_error", "ss_ct_rms_error",
                       "ss_ct_max_error", "ss_at_rms_error", "ss_at_max_error", "ss_heading_misalignment")
@@ -175,6 +195,7 @@ def control_metrics(control_stats: Mapping[str, float]) -> dict[str, float]:
     K = float(control_stats.get("control_steps", nan))
     for ch in ("u", "r"):
         out[f"sat_frac_{ch}"] = float(control_stats.get(f"sat_n_{ch}", nan)) / K if K > 0 else nan
+        out[f"cmd_beyond_limit_{ch}"] = out[f"sat_frac_{ch}"]
     return out
 
 
@@ -223,6 +244,23 @@ def run_metrics(
     psi = np.asarray(trace["psi"], dtype=float)
     out["ss_heading_misalignment"] = float(np.mean(1.0 - np.cos(psi[ss] - gam[ss]))) if steady else nan
     return finish_metrics(out, control_stats, t_end, tube, full)
+
+
+def trace_metrics(
+    trace: Mapping[str, np.ndarray],
+    control_stats: Mapping[str, float],
+    status: str,
+    duration: float,
+    band: float = 0.05,
+    ss_window: float = 10.0,
+    tube: float = SUCCESS_TUBE,
+    current: tuple[float, float] = (0.0, 0.0),
+) -> dict[str, Any]:
+    """Every column of :data:`TABLE_METRIC_COLUMNS`: :func:`run_metrics` and
+    :func:`bench.analysis.path.mission_metrics` (the acquisition in the same ``tube``, m; ``current`` (m/s,
+    earth frame) for the energy when the trace logs none)."""
+    out = run_metrics(trace, control_stats, status, duration, band, ss_window, tube)
+    return out | mission_metrics(trace, duration, tube, current)
 
 
 # ---------------------------------------------------------------------------

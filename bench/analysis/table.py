@@ -13,15 +13,29 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bench.analysis.metrics import IDENTITY_COLUMNS, METRIC_COLUMNS, run_metrics
+from bench.analysis.metrics import IDENTITY_COLUMNS, SUCCESS_TUBE, TABLE_METRIC_COLUMNS, trace_metrics
+from bench.analysis.path import config_current
+from bench.analysis.score import BEYOND_LIMIT_SHARE
 from bench.control import Information
 
-__all__ = ["NOTE_COLUMNS", "TABLE_IDENTITY", "metrics_table", "run_information", "run_warnings"]
+__all__ = ["NOTE_COLUMNS", "TABLE_IDENTITY", "beyond_limit", "metrics_table", "run_information", "run_warnings"]
 
 
-#: Text columns after the metrics: ``warnings``, the run's reference-feasibility (and
-#: unsupported-setting) warnings joined by "; " (empty when none or not recorded).
-NOTE_COLUMNS = ("warnings",)
+#: Text columns after the metrics: ``beyond_limit``, the channels whose *command* exceeds the actuator's limit
+#: on more than half of the control steps (``"u"``, ``"r"``, ``"u r"``; empty for none: :func:`beyond_limit`),
+#: and ``warnings``, the run's reference-feasibility (and unsupported-setting) warnings joined by "; " (empty
+#: when none or not recorded).
+NOTE_COLUMNS = ("beyond_limit", "warnings")
+
+
+def beyond_limit(row: Mapping[str, Any], share: float = BEYOND_LIMIT_SHARE) -> str:
+    """``"u"``, ``"r"``, ``"u r"`` or ``""``: the channels whose ``cmd_beyond_limit_*`` exceeds ``share``."""
+    out = []
+    for ch in ("u", "r"):
+        v = row.get(f"cmd_beyond_limit_{ch}")
+        if isinstance(v, (int, float)) and v > share:
+            out.append(ch)
+    return " ".join(out)
 
 
 #: The table's identity columns: :data:`bench.analysis.metrics.IDENTITY_COLUMNS` (read from the run's summary)
@@ -54,16 +68,20 @@ def run_warnings(summary: Mapping[str, Any]) -> str:
 
 
 def metrics_table(runs: Iterable[tuple[Mapping[str, np.ndarray], Mapping[str, Any]]], band: float = 0.05,
-                  ss_window: float = 10.0) -> pd.DataFrame:
-    """One row per run: :data:`TABLE_IDENTITY`, :data:`bench.analysis.metrics.METRIC_COLUMNS`, then
-    :data:`NOTE_COLUMNS`."""
+                  ss_window: float = 10.0, tube: float = SUCCESS_TUBE) -> pd.DataFrame:
+    """One row per run: :data:`TABLE_IDENTITY`, :data:`bench.analysis.metrics.TABLE_METRIC_COLUMNS` (``tube``,
+    m: of ``success`` and of the acquisition), then :data:`NOTE_COLUMNS`. The energy's current is the run's
+    logged ``config.disturbance.current`` (:func:`bench.analysis.path.config_current`) when the trace logs none."""
     rows = []
     for trace, summary in runs:
-        duration = summary["config"]["settings"]["duration"]
+        config = summary["config"]
+        duration = config["settings"]["duration"]
         row = {k: summary[k] for k in IDENTITY_COLUMNS}
         row["information"] = run_information(summary)
-        row |= run_metrics(trace, summary["control_stats"], summary["status"], duration, band, ss_window)
+        row |= trace_metrics(trace, summary["control_stats"], summary["status"], duration, band, ss_window, tube,
+                             config_current(config))
+        row["beyond_limit"] = beyond_limit(row)
         row["warnings"] = run_warnings(summary)
         rows.append(row)
-    df = pd.DataFrame(rows, columns=[*TABLE_IDENTITY, *METRIC_COLUMNS, *NOTE_COLUMNS])
+    df = pd.DataFrame(rows, columns=[*TABLE_IDENTITY, *TABLE_METRIC_COLUMNS, *NOTE_COLUMNS])
     return df.sort_values(["controller", "case", "disturbance"], kind="stable").reset_index(drop=True)

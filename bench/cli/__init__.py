@@ -27,7 +27,7 @@ import importlib
 import os
 import sys
 
-from bench.errors import input_errors
+from bench.errors import input_errors, one_line_warnings
 from bench.logs.manifest import project_version
 
 __all__ = ["COMMANDS", "GC_THRESHOLDS", "main", "one_line"]
@@ -45,6 +45,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tune": ("bench.cli.tune", "tune a controller's gains by minimising a cost"),
     "leaderboard": ("bench.cli.leaderboard", "rank every law per suite and case from a seeded sweep, with 95% intervals"),
     "manoeuvre": ("bench.cli.manoeuvre", "turning circle, zig-zag or pull-out of a plant (figures, a plot)"),
+    "entry": ("bench.cli.entry", "pack an entry anyone can re-run (law, gains, policy, protocol, scores), or "
+              "verify one (entry verify FOLDER)"),
     "identify": ("bench.cli.identify", "fit the paper's 3-DOF model to manoeuvres of a plant (a design model's "
                  "parameter set)"),
 }
@@ -93,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     if entry:
         gc.set_threshold(*GC_THRESHOLDS)
         _on_interrupt()
-        _one_line_warnings()
+        one_line_warnings()
     try:
         # not list(): importing the subcommand module bench.cli.list binds the name `list` in this package
         code = _main(sys.argv[1:] if entry else [*argv])
@@ -113,17 +115,6 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if entry:  # the process ends next: its objects need no collection on the way out
             gc.freeze()
-
-
-def _one_line_warnings() -> None:
-    """A library warning (numba's fall-back to the numpy engine) as one line, ``bench: warning: ...``, not in
-    Python's format (file, line number, category and the source line)."""
-    import warnings
-
-    def show(message, category, filename, lineno, file=None, line=None):
-        print(f"bench: warning: {message}", file=file or sys.stderr)
-
-    warnings.showwarning = show
 
 
 def _on_interrupt() -> None:

@@ -1,4 +1,5 @@
-"""``bench leaderboard [FILE|ID]``: rank every law per suite and case with 95 % intervals (:mod:`bench.studies.leaderboard`)."""
+"""``bench leaderboard [FILE|ID]``: every law per suite, at its defaults and tuned, in rank groups
+(:mod:`bench.studies.leaderboard`)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,8 @@ import argparse
 from pathlib import Path
 
 from bench.errors import InputError
-from bench.studies.leaderboard import DEFAULT_OUT, load_leaderboard, run_leaderboard, write_leaderboard
+from bench.studies.leaderboard import (DEFAULT_OUT, Entry, load_leaderboard, run_leaderboard, stage, tune_entries,
+                                       write_leaderboard)
 
 __all__ = ["add_arguments", "run"]
 
@@ -17,31 +19,73 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
                    help="where the sweeps go, one folder per suite (default build/leaderboard; resumable)")
     p.add_argument("--reports-dir", type=Path, default=Path("reports"), metavar="PATH",
-                   help="where the page goes (default reports/, file name from the file's reports_file)")
+                   help="where the page goes (default reports/, file name from the file's reports_file), its "
+                        "figures in PATH/leaderboard/")
     p.add_argument("--replicates", type=int, metavar="N", help="override the file's replicates")
+    p.add_argument("--suite", action="append", metavar="NAME", help="only this suite of the file (repeatable)")
     p.add_argument("--workers", type=int, metavar="N", help="local processes (default: the cores)")
-    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    p.add_argument("--controller", action="append", metavar="NAME",
+                   help="a third-party law (a plugin) ranked beside the file's laws under the same protocol "
+                        "(repeatable); only its runs are computed, the shipped laws' are kept in --out")
+    p.add_argument("--gains", type=Path, metavar="FILE", help="gains file of the one --controller entry")
+    p.add_argument("--tune", type=int, metavar="N",
+                   help="first tune every law (and entry) without a tuned file of at least N trials "
+                        "(bench tune --suite S --controller L --budget N), into --gains-dir")
+    p.add_argument("--gains-dir", type=Path, metavar="DIR",
+                   help="where the tuned gains files are, DIR/<suite>/<law>.toml (default datasets/gains)")
+    p.add_argument("--no-tuned", action="store_true", help="rank the laws at their defaults only")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress")
+
+
+def _positive(args, *opts) -> None:
+    for opt in opts:
+        value = getattr(args, opt)
+        if value is not None and value < 1:
+            raise InputError(f"option '--{opt}': found {value!r}, expected a positive integer")
 
 
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    lb = load_leaderboard(args.leaderboard)
-    for opt in ("replicates", "workers"):
-        value = getattr(args, opt)
-        if value is not None and value < 1:
-            raise InputError(f"option '--{opt}': found {value!r}, expected a positive integer")
+    _positive(args, "replicates", "workers", "tune")
+    if args.gains is not None and len(args.controller or []) != 1:
+        raise InputError(f"option '--gains': found {str(args.gains)!r} with {len(args.controller or [])} "
+                         "--controller entries, expected exactly one --controller")
+    if args.gains is not None and not args.gains.is_file():
+        raise InputError(f"option '--gains': found {str(args.gains)!r}, expected an existing gains file")
+    if args.tune and args.no_tuned:
+        raise InputError("option '--no-tuned': found it with --tune, expected one of the two")
+    entries = [Entry(n, str(args.gains) if args.gains else "") for n in (args.controller or [])]
+    gains_dir = args.gains_dir or ""
+    lb = load_leaderboard(args.leaderboard, entries=entries, gains_dir=gains_dir,
+                          tuned=False if args.no_tuned else None)
+    if args.suite:
+        unknown = [s for s in args.suite if s not in lb.suites]
+        if unknown:
+            raise InputError(f"option '--suite': found {unknown[0]!r}, expected one of the file's suites "
+                             f"({', '.join(lb.suites)})")
+        keep = [i for i, s in enumerate(lb.suites) if s in args.suite]
+        lb = replace(lb, suites=tuple(lb.suites[i] for i in keep), sweeps=tuple(lb.sweeps[i] for i in keep))
+    progress = not args.quiet
+    if args.tune:
+        from bench.scenarios.tables import data_dir
+
+        stage(f"tuning, budget {args.tune} trials per law and suite", progress)
+        tune_entries(lb, args.tune, gains_dir or data_dir() / "gains", args.reports_dir, args.workers, progress,
+                     laws=[e.name for e in entries] or None, out=args.out)
+        lb2 = load_leaderboard(args.leaderboard, entries=entries, gains_dir=gains_dir)  # now with law@tuned
+        lb = replace(lb, sweeps=tuple(s for s in lb2.sweeps if s.id in {x.id for x in lb.sweeps}))
     if args.replicates:
         lb = replace(lb, sweeps=tuple(replace(s, replicates=args.replicates) for s in lb.sweeps))
     try:
-        files = run_leaderboard(lb, args.out, workers=args.workers, progress=not args.quiet)
+        files = run_leaderboard(lb, args.out, workers=args.workers, progress=progress)
     except KeyboardInterrupt:  # bench.cli.main prints it on one line
         raise KeyboardInterrupt(f"the finished chunks in {args.out} are kept; the same command resumes") from None
-    page, tables = write_leaderboard(lb, files, args.reports_dir)
-    for suite, df in tables.items():
-        for case in df["case"].unique():
-            top = df[(df["case"] == case) & (df["rank"] == 1)].iloc[0]
-            print(f"{suite:<10} {case:<12} first: {top['controller']} (score {top['score']:.3g} m, "
-                  f"success {100 * top['success']:.0f}%)")
+    stage("tables and page", progress)
+    page, tables = write_leaderboard(lb, files, args.reports_dir, progress)
+    for suite, t in tables.items():
+        first = t.pooled[t.pooled["group"] == 1]
+        print(f"{suite:<10} rank {first['rank'].iloc[0]}: " + ", ".join(first["controller"]) +
+              f" (score {first['score'].iloc[0]:.3g} m)")
     print(f"leaderboard written to {page}")
     return 0

@@ -23,13 +23,13 @@ white noise, stationary standard deviation ``gm_std``), drawn seeded per run by
 :mod:`bench.sim.currents` (common random numbers: keyed by seed, case and
 disturbance, never the controller). The plant's hydrodynamics see the velocity
 relative to the water, its kinematics the velocity over ground (Fossen 2021,
-ch. 10; :mod:`plants.base`). Shipped: ``current-0.3`` (0.3 m/s east, across
+ch. 10; :mod:`bench.plants.base`). Shipped: ``current-0.3`` (0.3 m/s east, across
 the missions' first legs) and ``current-varying``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -37,10 +37,10 @@ import numpy as np
 
 from bench import registry
 from bench.registry import provider
-from bench.errors import ScenarioError
+from bench.errors import FieldProblem, ScenarioError
 from bench.scenarios.tables import build, fail, load_folder, num, read_toml, resolve_item
 
-__all__ = ["DISTURBANCE_COEFFICIENTS", "Channel", "Current", "Disturbance", "builtin_disturbances", "channel_kernel",
+__all__ = ["DISTURBANCE_COEFFICIENTS", "Channel", "Current", "Disturbance", "Waves", "builtin_disturbances", "channel_kernel",
            "disturbance_kernel", "load_disturbance", "resolve_disturbance"]
 
 
@@ -81,16 +81,67 @@ def disturbance_kernel(t, c):
 
 @dataclass(frozen=True)
 class Current:
-    """An earth-frame ocean current: constant speed and direction, optionally a Gauss-Markov speed."""
+    """An earth-frame ocean current: constant speed and direction, optionally a Gauss-Markov speed.
+
+    Issue 21 adds, all off by default (:mod:`bench.sim.currents`, docs/ocean.md): a smooth second-order
+    Gauss-Markov speed fluctuation (``gm2_*``, evaluated analytically from its spectrum, so its realisation
+    does not depend on the control period), a slowly turning direction (``turn_rate``) and a linear speed
+    gradient across the area (``gradient`` along ``gradient_direction``: a shear when that is across the flow).
+    """
 
     speed: float = num("m/s", 0.0, "nonnegative", "mean speed of the water over ground")
     direction: float = num("rad", 0.0, doc="direction the water flows to, from north (x) towards east (y)")
     gm_std: float = num("m/s", 0.0, "nonnegative", "stationary standard deviation of the speed's fluctuation")
     gm_time: float = num("s", 60.0, "positive", "correlation time of the Gauss-Markov fluctuation")
+    gm2_std: float = num("m/s", 0.0, "nonnegative", "stationary standard deviation of the smooth (second-order "
+                         "Gauss-Markov) speed fluctuation")
+    gm2_omega: float = num("rad/s", 0.01, "positive", "natural frequency of the second-order Gauss-Markov process")
+    gm2_zeta: float = num("", 0.7, "positive", "damping ratio of the second-order Gauss-Markov process")
+    gm2_components: int = field(default=64, metadata={"check": "int", "unit": "", "doc": "harmonic components of "
+                                                      "the smooth fluctuation's spectral representation"})
+    turn_rate: float = num("rad/s", 0.0, doc="rate at which the direction turns (positive: towards east)")
+    gradient: float = num("1/s", 0.0, doc="change of the speed per metre along gradient_direction")
+    gradient_direction: float = num("rad", 0.0, doc="direction along which the speed grows, from north (x)")
+
+    def __post_init__(self) -> None:
+        if self.gm2_std > 0 and self.gm2_components < 1:
+            raise FieldProblem("gm2_components", self.gm2_components, "a positive integer")
 
     @property
     def varying(self) -> bool:
         return self.gm_std > 0
+
+    @property
+    def smooth(self) -> bool:
+        """Has one of issue 21's terms (smooth fluctuation, turning, gradient)."""
+        return self.gm2_std > 0 or self.turn_rate != 0 or self.gradient != 0
+
+    def as_dict(self) -> dict[str, float]:
+        """JSON-able; issue 21's fields only when one of them is on (older currents log as before)."""
+        names = [f.name for f in fields(self)]
+        if not self.smooth:
+            names = names[:4]
+        return {name: getattr(self, name) for name in names}
+
+
+@dataclass(frozen=True)
+class Waves:
+    """A long-crested seaway from a JONSWAP spectrum, felt at the vehicle's depth (:mod:`bench.sim.waves`)."""
+
+    height: float = num("m", MISSING, "positive", "significant wave height H_s")
+    period: float = num("s", MISSING, "positive", "peak period T_p")
+    depth: float = num("m", MISSING, "nonnegative", "operating depth of the vehicle below the mean surface")
+    direction: float = num("rad", 0.0, doc="direction the waves travel to, from north (x) towards east (y)")
+    gamma: float = num("", 3.3, "positive", "JONSWAP peak enhancement factor")
+    components: int = field(default=40, metadata={"check": "int", "unit": "", "doc": "harmonic components"})
+    omega_low: float = num("", 0.5, "positive", "lowest component frequency, in units of the peak frequency")
+    omega_high: float = num("", 3.0, "positive", "highest component frequency, in units of the peak frequency")
+
+    def __post_init__(self) -> None:
+        if self.components < 1:
+            raise FieldProblem("components", self.components, "a positive integer")
+        if not self.omega_high > self.omega_low:
+            raise FieldProblem("omega_high", self.omega_high, f"a number above omega_low = {self.omega_low}")
 
     def as_dict(self) -> dict[str, float]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -107,6 +158,7 @@ class Disturbance:
     d_1: Channel = field(default_factory=Channel)
     d_2: Channel = field(default_factory=Channel)
     current: Current | None = field(default=None, metadata={"nested": True, "doc": "ocean current, [current]"})
+    waves: Waves | None = field(default=None, metadata={"nested": True, "doc": "surface waves, [waves]"})
     source: str = ""
 
     def coefficients(self) -> np.ndarray:
@@ -122,6 +174,8 @@ class Disturbance:
         out = {"id": self.id, "title": self.title, "paper": self.paper, "d_1": ch(self.d_1), "d_2": ch(self.d_2)}
         if self.current is not None:  # (absent for the paper's four: their logged configuration is unchanged)
             out["current"] = self.current.as_dict()
+        if self.waves is not None:
+            out["waves"] = self.waves.as_dict()
         return out
 
 
@@ -137,7 +191,10 @@ def _parse_disturbance(table: dict, where: str, default_id: str) -> Disturbance:
     channels = {k: build(Channel, table.pop(k, {}), where, f"{k}.") for k in ("d_1", "d_2")}
     cur = table.pop("current", None)
     current = None if cur is None else build(Current, cur, where, "current.")
-    return build(Disturbance, table, where, also=("d_1", "d_2", "current"), source=where, current=current, **channels)
+    wav = table.pop("waves", None)
+    waves = None if wav is None else build(Waves, wav, where, "waves.")
+    return build(Disturbance, table, where, also=("d_1", "d_2", "current", "waves"), source=where, current=current,
+                 waves=waves, **channels)
 
 
 def load_disturbance(path: str | Path) -> Disturbance:

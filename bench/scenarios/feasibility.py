@@ -58,7 +58,7 @@ import numpy as np
 
 from bench.scenarios.operation import Actuators
 from bench.scenarios.references import Case
-from plants.remus import PAPER, RemusParams
+from bench.plants.remus import PAPER, RemusParams
 
 __all__ = ["MAX_SAMPLES", "PRESTERO_LIMITS", "REMUS_LIMITS", "VehicleLimits", "check_actuation", "check_reference",
            "limits_for", "plant_trim", "reference_warnings", "trim_controls"]
@@ -81,7 +81,7 @@ _LIMITS = {"remus-prestero": PRESTERO_LIMITS}
 
 
 def limits_for(plant: Any = None) -> VehicleLimits:
-    """The operating limits of a plant (a :class:`plants.base.Plant` or its name); the paper's by default."""
+    """The operating limits of a plant (a :class:`bench.plants.base.Plant` or its name); the paper's by default."""
     name = plant if isinstance(plant, str) or plant is None else getattr(plant, "name", None)
     return _LIMITS.get(name, REMUS_LIMITS)
 

@@ -2,8 +2,9 @@
 
 A gains file is TOML with ``controller`` (a registered name), a ``[gains]``
 table (gain name -> number, or a list of numbers for a law's derived gains,
-such as the LQR's ``Q_diag``) and an optional ``[tune]`` table (provenance,
-not read back). :func:`load_gains` reads one; :func:`gain_overrides` checks
+such as the LQR's ``Q_diag``) and an optional ``[tune]`` or ``[tuning]`` table
+(provenance, not read back: ``bench tune --case`` writes the first, ``bench
+tune --suite`` the second). :func:`load_gains` reads one; :func:`gain_overrides` checks
 the gains against the law's own gains dataclass (names and the law's checks),
 after the law's :meth:`bench.control.Controller.gains_from_table` has mapped
 derived gains back onto its fields; :func:`gains_template` is the file
@@ -23,7 +24,7 @@ from bench.scenarios.tables import check_keys, read_toml
 
 __all__ = ["GAINS_KEYS", "gain_overrides", "gains_template", "load_gains", "suite_gains"]
 
-GAINS_KEYS = ("controller", "gains", "tune")
+GAINS_KEYS = ("controller", "gains", "tune", "tuning")
 
 
 def load_gains(path: str | Path) -> tuple[str, dict[str, float]]:
@@ -38,17 +39,20 @@ def load_gains(path: str | Path) -> tuple[str, dict[str, float]]:
     gains = table.get("gains", {})
     if not isinstance(gains, dict):
         raise InputError(f"{where}: field 'gains': found {gains!r}, expected a table")
-    if not isinstance(table.get("tune", {}), dict):
-        raise InputError(f"{where}: field 'tune': expected a table")
+    for key in ("tune", "tuning"):  # provenance: `bench tune --case` writes [tune], `bench tune --suite` [tuning]
+        if not isinstance(table.get(key, {}), dict):
+            raise InputError(f"{where}: field '{key}': expected a table")
     out: dict[str, float | list[float]] = {}
     for k, v in gains.items():
         if isinstance(v, list) and v and all(_finite(x) for x in v):
             out[k] = [float(x) for x in v]
         elif _finite(v):
             out[k] = float(v)
+        elif isinstance(v, str):  # a file the law reads (the policy law's `file`), relative to this file
+            out[k] = v if not v or Path(v).is_absolute() else str(path.parent / v)
         else:
             raise InputError(f"{where}: field 'gains.{k}': found {v!r}, expected a finite number (or a list of "
-                             "them, for a derived gain such as Q_diag)")
+                             "them, for a derived gain such as Q_diag, or a file path)")
     return name, out
 
 

@@ -20,7 +20,7 @@ import numpy as np
 from bench.errors import FieldProblem, ScenarioError
 from bench.scenarios.tables import build, check_keys, data_dir, fail, read_toml
 
-__all__ = ["ACTUATOR_COEFFICIENTS", "IDEAL", "Actuators", "Noise", "actuator_presets", "load_actuators",
+__all__ = ["ACTUATOR_COEFFICIENTS", "IDEAL", "Actuators", "Navigation", "Noise", "actuator_presets", "load_actuators",
            "parse_actuators", "parse_noise"]
 
 
@@ -100,6 +100,44 @@ def _std(unit: str, doc: str) -> Any:
 
 
 @dataclass(frozen=True)
+class Navigation:
+    """The navigation layer between the plant and the laws (issue 21; :mod:`bench.sim.navigation`).
+
+    A ``[noise.navigation]`` table: the law's position is a filter's estimate (dead reckoning on the DVL's
+    bottom track and the AHRS heading, fused with delayed acoustic fixes), its heading and yaw rate carry a
+    per-run bias; the white noise of the DVL, AHRS and gyro is ``[noise]``'s ``std_u, std_v, std_psi, std_r``.
+    All zero / off by default. Units in the metadata; docs/ocean.md gives each figure's source.
+    """
+
+    heading_bias_std: float = _std("rad", "standard deviation of the per-run AHRS heading bias")
+    gyro_bias_std: float = _std("rad/s", "standard deviation of the per-run yaw-rate gyro bias")
+    initial_std: float = _std("m", "standard deviation of the initial position error, per axis")
+    fix_period: float = _std("s", "period of the acoustic position fixes (0: no fixes, dead reckoning only)")
+    fix_std: float = _std("m", "standard deviation of a fix's error, per axis")
+    fix_delay: float = _std("s", "age of a fix when it arrives (sound travel and processing)")
+    outlier_share: float = _std("", "share of fixes that are outliers")
+    outlier_std: float = _std("m", "standard deviation of an outlier's extra error, per axis")
+    gate: float = field(default=3.0, metadata={"unit": "", "check": "positive", "doc": "innovation gate, in standard "
+                                               "deviations of the innovation (a fix beyond it is rejected)"})
+    process_noise: float = _std("m^2/s", "the filter's dead-reckoning error growth (variance per second)")
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise FieldProblem(f.name, value, f"a non-negative number ({f.metadata['unit']})")
+        if self.gate <= 0:
+            raise FieldProblem("gate", self.gate, "a positive number")
+        if self.outlier_share > 1:
+            raise FieldProblem("outlier_share", self.outlier_share, "a share between 0 and 1")
+        if self.fix_period > 0 and self.fix_std <= 0:
+            raise FieldProblem("fix_std", self.fix_std, "a positive number (m) when fix_period > 0")
+
+    def as_dict(self) -> dict[str, float]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
 class Noise:
     """Standard deviations of the measurement noise, per state; all zero by default (perfect measurement)."""
 
@@ -115,14 +153,24 @@ class Noise:
         "unit": "m/s", "check": "nonnegative", "doc": "surge velocity through the water (default std_u)"})
     std_v_water: float | None = field(default=None, metadata={
         "unit": "m/s", "check": "nonnegative", "doc": "sway velocity through the water (default std_v)"})
+    #: The navigation layer (issue 21): None, the default, is none (the law sees the true state plus the noise).
+    navigation: Navigation | None = field(default=None, metadata={"nested": True, "doc": "[noise.navigation]"})
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name == "navigation":
+                if value is not None and not isinstance(value, Navigation):
+                    raise FieldProblem("navigation", value, "a Navigation")
+                continue
             if value is None and f.name in _WATER_STDS:
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise FieldProblem(f.name, value, f"a non-negative number ({f.metadata['unit']})")
+
+        if self.navigation is not None and (self.std_x or self.std_y):
+            raise FieldProblem("std_x" if self.std_x else "std_y", self.std_x or self.std_y,
+                               "0 with [noise.navigation] (the law's position is the navigation's estimate)")
 
     @property
     def is_zero(self) -> bool:
@@ -139,8 +187,11 @@ class Noise:
 
     def as_dict(self) -> dict[str, float]:
         """JSON-able; the water track's entries only when set."""
-        return {f.name: getattr(self, f.name) for f in fields(self)
-                if not (f.name in _WATER_STDS and getattr(self, f.name) is None)}
+        out = {f.name: getattr(self, f.name) for f in fields(self)
+               if not (f.name in _WATER_STDS and getattr(self, f.name) is None) and f.name != "navigation"}
+        if self.navigation is not None:
+            out["navigation"] = self.navigation.as_dict()
+        return out
 
 
 _STATE_STDS = ("std_x", "std_y", "std_psi", "std_u", "std_v", "std_r")
@@ -211,4 +262,8 @@ def parse_noise(value: Any, where: str) -> Noise:
     """A ``[noise]`` table of a scenario or suite (standard deviations per state), or absent (no noise)."""
     if value is None:
         return Noise()
+    if isinstance(value, dict) and "navigation" in value:
+        table = dict(value)
+        nav = build(Navigation, table.pop("navigation"), where, "noise.navigation.")
+        return build(Noise, table, where, "noise.", also=("navigation",), navigation=nav)
     return build(Noise, value, where, "noise.")

@@ -7,5 +7,11 @@
   (any controller) and numba-compiled (controllers with an elementwise kernel),
   the compiled one generated from :mod:`~bench.sim.loop_template`;
 * :mod:`~bench.sim.actuators`, :mod:`~bench.sim.noise`: the kernels that apply
-  actuator limits and measurement noise between controller and plant.
+  actuator limits and measurement noise between controller and plant;
+* :mod:`~bench.sim.navigation`: the navigation layer (dead reckoning, fixes, one
+  filter) between plant and law (issue 21);
+* :mod:`~bench.sim.currents`, :mod:`~bench.sim.waves`: the water the plant meets
+  (currents smooth in time and varying in space, wave orbital velocity), sampled
+  before the loop; :mod:`~bench.sim.ocean_perf`: the compiled loop's speed with
+  them on.
 """

@@ -2,7 +2,7 @@
 
 :mod:`bench.sim.harness` prepares a batch (coefficient arrays, one column per run)
 and hands it to one of two loops here, which implement one semantics, on any
-plant of :mod:`plants.base` (its kernel, allocation and force map):
+plant of :mod:`bench.plants.base` (its kernel, allocation and force map):
 
 * each control period ``T_c`` (``k = 0 .. n_ctrl``, ``t = k T_c``) the reference
   is sampled. At a *sample* of the law (every ``hold`` control periods, ``hold
@@ -38,6 +38,15 @@ plant of :mod:`plants.base` (its kernel, allocation and force map):
   and its derivative at each RK4 stage. At a sample the controller's
   integrators advance by ``hold T_c z_dot`` (forward Euler on the law's grid).
 
+Issue 21 (docs/ocean.md), all off unless a batch asks for them: on a plant that declares a flight
+envelope (:attr:`bench.plants.base.Plant.envelope`) each control sample checks the surge through the water
+after ``singular`` and ``diverged`` (``reversed`` below zero, ``stalled`` below ``u_min`` for more than
+``t_stall``); a plant with a ``power`` map logs the column ``power`` after ``tau_v``; a batch with
+navigation (:attr:`BatchInput.nav`, :mod:`bench.sim.navigation`) advances the dead reckoning and the
+filter every control period, gives the law the estimate in the slots of ``x, y`` and the run's biases on
+``psi, r``, and logs ``x_nav, y_nav, psi_nav, nav_error`` after the plant's columns (a compute-only law
+then runs in the numpy loop).
+
 With ideal actuators, no noise and no current (the paper's setting;
 ``BatchInput.AC``, ``N`` and ``C`` are None) neither the actuator nor the
 measurement is computed and the current is zero: the applied control is the
@@ -54,7 +63,7 @@ Its cost is dominated by numpy's per-call overhead (~60 array operations per
 RK4 step), so it is slow for small batches (a 30 s run alone takes ~10 s).
 
 :func:`run_numba` compiles, with numba, the same loop for controllers that
-define an elementwise ``kernel``: the plant's kernel (:mod:`plants.base`), the
+define an elementwise ``kernel``: the plant's kernel (:mod:`bench.plants.base`), the
 reference, the disturbance and the controller's kernel are compiled as scalar
 functions and inlined into one loop, and each batch element runs its whole
 time loop with its state in registers (``prange`` over elements). A lockstep
@@ -113,9 +122,10 @@ from bench.scenarios.disturbances import channel_kernel, disturbance_kernel
 from bench.scenarios.operation import IDEAL
 from bench.scenarios.references import reference_kernel
 from bench.sim.actuators import actuator_step, actuators_step
+from bench.sim.navigation import NAV_COLUMNS, NavBatch, dead_reckon, fix_update
 from bench.sim.noise import measure, water_velocity
-from plants.base import STATE_NAMES, Plant
-from plants.remus import REMUS_3DOF
+from bench.plants.base import STATE_NAMES, Plant
+from bench.plants.remus import REMUS_3DOF
 
 __all__ = [
     "ACC_FIELDS",
@@ -138,9 +148,10 @@ __all__ = [
     "run_numpy",
 ]
 
-#: Status codes of :class:`BatchOutput` (``diverged`` has two messages).
-CODES = {0: "ok", 1: "singular", 2: "diverged", 3: "diverged", 4: "error"}
-CODE_OK, CODE_SINGULAR, CODE_NONFINITE, CODE_BOUND, CODE_ERROR = 0, 1, 2, 3, 4
+#: Status codes of :class:`BatchOutput` (``diverged`` has two messages). ``stalled``, ``reversed``: the plant's
+#: flight envelope (:attr:`bench.plants.base.Plant.envelope`, issue 21): checked only on a plant that declares one.
+CODES = {0: "ok", 1: "singular", 2: "diverged", 3: "diverged", 4: "error", 5: "stalled", 6: "reversed"}
+CODE_OK, CODE_SINGULAR, CODE_NONFINITE, CODE_BOUND, CODE_ERROR, CODE_STALLED, CODE_REVERSED = 0, 1, 2, 3, 4, 5, 6
 
 #: Control-grid statistics of the command, in the order of ``BatchOutput.stats`` columns:
 #: the eight sums of :mod:`bench.sim.harness`, ``sat_n_u, sat_n_r`` (control steps with
@@ -186,10 +197,12 @@ class BatchInput:
     N: np.ndarray | None = None  #: (B, n_ctrl + 1, 6) measurement noise per control sample; None: none
     C: np.ndarray | None = None  #: (B, n_ctrl + 2, 2) earth-frame current (m/s) at the control samples; None: none
     hold: int = 1  #: control periods per sample of the law (its ``sample_period / T_c``)
-    plant: Plant = REMUS_3DOF  #: the plant's kernels (:mod:`plants.base`)
+    plant: Plant = REMUS_3DOF  #: the plant's kernels (:mod:`bench.plants.base`)
     #: The law measures the velocity through the water (``information.velocity == "water"``): its measured
     #: ``u, v`` are :func:`bench.sim.noise.water_velocity` of the true state and ``C`` at the sample, before noise.
     water: bool = False
+    #: The navigation layer's draws (:mod:`bench.sim.navigation`); None: the law sees the true state plus ``N``.
+    nav: NavBatch | None = None
 
     @property
     def B(self) -> int:
@@ -201,12 +214,12 @@ class BatchInput:
 
     @property
     def n_extra(self) -> int:
-        """The plant's trace columns after the base ones (:attr:`plants.base.Plant.extra_columns`)."""
+        """The plant's trace columns after the base ones (:attr:`bench.plants.base.Plant.extra_columns`)."""
         return len(self.plant.extra_columns)
 
     @property
     def n_columns(self) -> int:
-        return N_BASE_COLUMNS + self.n_extra + self.n_signals
+        return N_BASE_COLUMNS + self.n_extra + (len(NAV_COLUMNS) if self.nav is not None else 0) + self.n_signals
 
 
 @dataclass
@@ -297,8 +310,8 @@ def rk4_step(x, t, dt, tau, P, D, kernel=None, current=None, still_water=None):
 
     ``x`` (6, B), ``tau`` (2, B) the plant's inputs ``(a_1, a_2)``, ``P`` plant
     coefficients (n_p, B), ``D`` disturbance coefficients (16, B). ``kernel``:
-    the plant's elementwise kernel (:mod:`plants.base`; default the paper's,
-    :func:`plants.remus.remus_kernel`). ``current``: ``(c0, cd, t0)``, the
+    the plant's elementwise kernel (:mod:`bench.plants.base`; default the paper's,
+    :func:`bench.plants.remus.remus_kernel`). ``current``: ``(c0, cd, t0)``, the
     earth-frame current ``c0 + cd (t - t0)`` (m/s, arrays (2, B)) over the step,
     or None (no current). ``still_water``: the plant's kernel without the current's
     arguments, used when there is none (default the paper's, with the default
@@ -466,12 +479,37 @@ def run_numpy(controller, inp: BatchInput) -> BatchOutput:
     if inp.metrics is not None:
         band, ss_window = inp.metrics
         ss_start = inp.duration - ss_window - 1e-9
+    envelope = plant.envelope  # (u_min, t_stall) or None
+    n_below = np.zeros(B)  # consecutive control samples with the surge through the water below u_min
+    nav = inp.nav
+    if nav is not None:  # the navigation layer (bench.sim.navigation): estimate, variance, ring buffers
+        fe, dl, Rf, g2, qT, s0 = nav.scalars
+        fe, dl = int(fe), int(dl)
+        nb = dl + 1
+        px, py, sv = x[0] + nav.NB[:, 2], x[1] + nav.NB[:, 3], np.full(B, s0)
+        bx, by, ex, ey = (np.zeros((nb, B)) for _ in range(4))
+        dr = np.zeros((3, B))  # the last sample's sensors: psi_m, u_m, v_m
     for k in range(inp.n_ctrl + 1):
         t = k * Tc
         ref = np.array(reference_kernel(t, *R))
         sample = k % hold == 0
+        if nav is not None:
+            if k > 0:
+                px, py = dead_reckon(px, py, dr[0], dr[1], dr[2], Tc)
+                sv = sv + qT
+            jb = k % nb
+            bx[jb], by[jb], ex[jb], ey[jb] = x[0], x[1], px, py
+            if fe > 0 and k % fe == 0 and k >= dl:
+                jj = (k - dl) % nb
+                fdx, fdy, sv = fix_update(sv, bx[jj] + nav.ND[:, k, 0] - ex[jj], by[jj] + nav.ND[:, k, 1] - ey[jj],
+                                          Rf, g2)
+                px, py, ex, ey = px + fdx, py + fdy, ex + fdx, ey + fdy
+            nz = N[:, k, :].T if N is not None else np.zeros((6, B))
+            dr = np.array([x[2] + nav.NB[:, 0] + nz[2], x[3] + nz[3], x[4] + nz[4]])
         if sample:  # the law is sampled; between samples its output is held
             seen = _measured(inp, x, k)  # what the controller sees
+            if nav is not None:  # the estimate's position; heading and yaw rate with the run's biases
+                seen = np.array([px, py, seen[2] + nav.NB[:, 0], seen[3], seen[4], seen[5] + nav.NB[:, 1]])
             co = _call_law(controller, t, seen, ref, z, active, out, messages, call_times, samples_seen)
             if co is None:
                 active[:] = False
@@ -493,6 +531,14 @@ def run_numpy(controller, inp: BatchInput) -> BatchOutput:
         stop = sing_now | bad
         out.code[sing_now] = CODE_SINGULAR
         out.code[bad] = np.where(~x_fin[bad] | ~tau_fin[bad], CODE_NONFINITE, CODE_BOUND)
+        if envelope is not None:  # the flight envelope, after singular and diverged
+            u_r = x[3] if C is None else water_velocity(x[2], x[3], x[4], C[:, k, 0], C[:, k, 1])[0]
+            n_below = np.where(u_r < envelope[0], n_below + 1.0, 0.0)
+            rev = active & ~stop & (u_r < 0.0)
+            stall = active & ~stop & ~rev & (n_below * Tc > envelope[1] + 1e-9)
+            out.code[rev] = CODE_REVERSED
+            out.code[stall] = CODE_STALLED
+            stop = stop | rev | stall
         out.t_end[stop] = t
         out.err_stop[stop] = err[stop]
         log_now = active & ((k % inp.log_every == 0) | stop)
@@ -501,6 +547,11 @@ def run_numpy(controller, inp: BatchInput) -> BatchOutput:
             d_1, d_2 = disturbance_kernel(t, D)
             forces = _applied_forces(plant, x, a1, P)
             extra = () if plant.direct else (*alloc, *a1, forces[2])
+            if plant.power is not None:  # the propulsion power the applied inputs draw (W)
+                with np.errstate(invalid="ignore", over="ignore"):
+                    extra = (*extra, np.broadcast_to(plant.power(x[3], x[4], x[5], a1[0], a1[1], *P), (B,)))
+            if nav is not None:
+                extra = (*extra, px, py, dr[0], np.hypot(px - x[0], py - x[1]))
             row = np.stack(np.broadcast_arrays(
                 np.full(B, t), *x, forces[0], forces[1], *tau, ref[0], ref[1], d_1, d_2, *extra,
                 *(np.asarray(co.signals[s], dtype=float) for s in sig_names),
@@ -722,11 +773,11 @@ _STAR = re.compile(r", \*(?P<name>[A-Z]+)_ARGS\b")
 
 def _render(n_states: int, n_signals: int, n_args: int, n_ref: int = 10, n_p: int = 9,
             alloc: bool = False, forces: bool = False, current: bool = True, external: bool = False,
-            water: bool = False, surge: int | None = None) -> str:
+            water: bool = False, surge: int | None = None, power: bool = False, nav: bool = False) -> str:
     """The template (:data:`TEMPLATE_PATH`) specialised: a law with ``n_states`` integrator states,
     ``n_signals`` signals and ``n_args`` kernel arguments, ``n_ref`` reference and ``n_p`` plant
     coefficients, on a plant with an allocation (``alloc``: its ``ALLOC`` kernel) and a force map
-    (``forces``: ``FORCES``), or without (:mod:`plants.base`; with neither the plant is direct); ``RHS``
+    (``forces``: ``FORCES``), or without (:mod:`bench.plants.base`; with neither the plant is direct); ``RHS``
     takes the current (``current``) or is the plant's still-water kernel. ``external``: the law is not
     compiled (a ``compute()`` law, :func:`run_hybrid`): its output at each sample is the row ``O[i]``
     (``tau_u, tau_r``, the signals, the singular flag, the measured surge speed), no integrator
@@ -737,13 +788,15 @@ def _render(n_states: int, n_signals: int, n_args: int, n_ref: int = 10, n_p: in
         n_states = n_args = 0
         water, surge = False, None
     direct = not (alloc or forces)
-    n_extra = 0 if direct else 5
-    sig0 = N_BASE_COLUMNS + n_extra  # first signal column
+    n_extra = 0 if direct else 5 + int(power)  # the power column (``POWER``, W) after tau_v
+    n_nav = len(NAV_COLUMNS) if nav else 0  # x_nav, y_nav, psi_nav, nav_error after the plant's columns
+    sig0 = N_BASE_COLUMNS + n_extra + n_nav  # first signal column
+    nav_values = ("px", "py", "psi_nav", "math.hypot(px - x0, py - x1)")[:n_nav]
     star = {"Z": [f"z{j}" for j in range(n_states)], "A": [f"a{j}" for j in range(n_args)],
             "R": [f"rc{j}" for j in range(n_ref)], "P": [f"p{j}" for j in range(n_p)],
             "CA": ["cxa", "cya", "cdx", "cdy"] if current else [], "CB": ["cxb", "cyb", "cdx", "cdy"] if current else [],
             "CC": ["cxc", "cyc", "cdx", "cdy"] if current else []}
-    extra = ("al_u", "al_r", "au1", "ar1", "fv")
+    extra = ("al_u", "al_r", "au1", "ar1", "fv", "pw")
     p_args = "".join(f", p{j}" for j in range(n_p))
     generated = {
         "Z_LOAD": [f"z{j} = Z0[{j}, i]" for j in range(n_states)],
@@ -758,9 +811,10 @@ def _render(n_states: int, n_signals: int, n_args: int, n_ref: int = 10, n_p: in
         else ["al_u = tu; al_r = tr"],
         "WATER_MEAS": ["if cur_on:", "    m3, m4 = WATER(x2, x3, x4, C[i, k, 0], C[i, k, 1])", "else:",
                        "    m3 = x3; m4 = x4"] if water else None,
-        "FORCES": [f"fu, fr, fv = FORCES(x3, x4, x5, au1, ar1{p_args})"] if forces else ["fu = au1; fr = ar1; fv = 0.0"],
-        "LAST_EXTRA": [f"last[i, {N_BASE_COLUMNS + j}] = {v}" for j, v in enumerate(extra[:n_extra])],
-        "TRACE_EXTRA": [f"trace[i, {N_BASE_COLUMNS + j}, n] = {v}" for j, v in enumerate(extra[:n_extra])],
+        "FORCES": ([f"fu, fr, fv = FORCES(x3, x4, x5, au1, ar1{p_args})"] if forces else ["fu = au1; fr = ar1; fv = 0.0"])
+        + ([f"pw = _f(POWER(x3, x4, x5, au1, ar1{p_args}))"] if power else []),
+        "LAST_EXTRA": [f"last[i, {N_BASE_COLUMNS + j}] = {v}" for j, v in enumerate(extra[:n_extra] + nav_values)],
+        "TRACE_EXTRA": [f"trace[i, {N_BASE_COLUMNS + j}, n] = {v}" for j, v in enumerate(extra[:n_extra] + nav_values)],
         "LAST_SIGNALS": [f"last[i, {sig0 + j}] = sg{j}" for j in range(n_signals)],
         "TRACE_SIGNALS": [f"trace[i, {sig0 + j}, n] = sg{j}" for j in range(n_signals)],
         "Z_STEP": [f"z{j} = z{j} + Ts * zd{j}" for j in range(n_states)],
@@ -794,7 +848,8 @@ _LOOPS: dict[tuple, dict[str, Any]] = {}
 
 
 def compiled_loop(controller, n_args: int, plant: Plant = REMUS_3DOF, n_ref: int = 10,
-                  n_p: int | None = None, current: bool = False, water: bool = False) -> dict[str, Any]:
+                  n_p: int | None = None, current: bool = False, water: bool = False,
+                  nav: bool = False) -> dict[str, Any]:
     """The compiled loops (``run_serial``, ``run_parallel``) for ``controller``'s kernel on ``plant``.
 
     ``n_ref``, ``n_p``: numbers of reference and plant coefficients (default:
@@ -812,7 +867,7 @@ def compiled_loop(controller, n_args: int, plant: Plant = REMUS_3DOF, n_ref: int
     kernel = getattr(kernel, "__func__", kernel)  # staticmethod objects on old Pythons
     n_states, n_signals = len(controller.state_names), len(controller.signal_names)
     return _loops(kernel, n_states, n_signals, n_args, plant, n_ref, n_p, current, bool(water),
-                  surge_signal_index(controller))
+                  surge_signal_index(controller), bool(nav))
 
 
 def compiled_external_loop(n_signals: int, plant: Plant = REMUS_3DOF, n_ref: int = 10, n_p: int | None = None,
@@ -822,7 +877,7 @@ def compiled_external_loop(n_signals: int, plant: Plant = REMUS_3DOF, n_ref: int
 
 
 def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_ref: int, n_p: int | None,
-           current: bool, water: bool = False, surge: int | None = None) -> dict[str, Any]:
+           current: bool, water: bool = False, surge: int | None = None, nav: bool = False) -> dict[str, Any]:
     """Render, write to the cache folder, and compile the loops of :func:`compiled_loop` (``kernel``) or of
     :func:`compiled_external_loop` (``kernel`` None)."""
     import numba
@@ -832,15 +887,16 @@ def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_r
         n_p = len(plant.params().coefficients())
     current = current or plant.still_water is None
     rhs = plant.kernel if current else plant.still_water
-    plant_funcs = [f for f in (rhs, plant.allocate, plant.forces) if f is not None]
+    plant_funcs = [f for f in (rhs, plant.allocate, plant.forces, plant.power) if f is not None]
     if external:
         water, surge = False, None  # an external law's measurement and surge are computed in Python
-    key = (kernel, n_states, n_signals, n_args, n_ref, n_p, current, water, surge, *plant_funcs)
+    key = (kernel, n_states, n_signals, n_args, n_ref, n_p, current, water, surge, nav, *plant_funcs)
     with _LOCK:
         if key in _LOOPS:
             return _LOOPS[key]
         py_kernel = None if external else getattr(kernel, "py_func", kernel)
-        graph = {reference_kernel, channel_kernel, actuators_step, actuator_step, measure} | set(_call_graph(water_velocity))
+        graph = ({reference_kernel, channel_kernel, actuators_step, actuator_step, measure, dead_reckon, fix_update}
+                 | set(_call_graph(water_velocity)))
         if not external:
             graph |= set(_call_graph(py_kernel))
         for f in plant_funcs:
@@ -848,12 +904,12 @@ def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_r
         cacheable = external or isinstance(py_kernel, types.FunctionType)
         src_key = _source_key(list(graph) + [sys.modules[__name__]]) if cacheable else None
         source = _render(n_states, n_signals, n_args, n_ref, n_p, plant.allocate is not None, plant.forces is not None,
-                         current, external, water, surge)
+                         current, external, water, surge, plant.power is not None, nav)
         namespace: dict[str, Any] = {
             "np": np, "math": math, "prange": numba.prange,
             "RHS": jit_function(rhs), "REF": jit_function(reference_kernel), "CHAN": jit_function(channel_kernel),
             "ACT": jit_function(actuators_step), "MEAS": jit_function(measure), "_f": _helpers()["_f"],
-            "WATER": jit_function(water_velocity),
+            "WATER": jit_function(water_velocity), "DR": jit_function(dead_reckon), "NAVFIX": jit_function(fix_update),
         }
         if not external:
             namespace["KERNEL"] = jit_function(kernel)
@@ -861,12 +917,14 @@ def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_r
             namespace["ALLOC"] = jit_function(plant.allocate)
         if plant.forces is not None:
             namespace["FORCES"] = jit_function(plant.forces)
+        if plant.power is not None:
+            namespace["POWER"] = jit_function(plant.power)
         label = "external" if external else py_kernel.__name__
         path: Path | None = None
         if src_key is not None:
             who = "external" if external else f"{py_kernel.__module__}.{py_kernel.__qualname__}"
             ident = "|".join([_ENGINE_VERSION, numba.__version__, np.__version__, sys.version, who, plant.name,
-                              str(key[1:9]), src_key, source])
+                              str(key[1:10]), src_key, source])
             digest = hashlib.sha256(ident.encode()).hexdigest()[:20]
             path = cache_dir() / "engine" / f"loop_{label}_{digest}.py"
             try:
@@ -924,11 +982,17 @@ def _loop_args(inp: BatchInput, out: BatchOutput, A: np.ndarray, measure_in_loop
     NZ = f64(inp.N) if noise_on else np.zeros((1, 1, 6))
     cur_on = inp.C is not None
     CC = f64(inp.C) if cur_on else np.zeros((1, 1, 2))
+    env = inp.plant.envelope
+    nav = inp.nav
     return [f64(inp.X0), f64(inp.Z0), f64(inp.R), f64(inp.D), f64(inp.P), A, AC, act_on, NZ, noise_on,
             CC, cur_on, int(inp.hold), int(inp.n_ctrl), float(inp.Tc), float(inp.dt), int(inp.m), int(inp.log_every),
-            float(inp.error_bound), bool(inp.keep_trace), inp.metrics is not None,
+            float(inp.error_bound), env is not None, float(env[0]) if env else 0.0, float(env[1]) if env else 0.0,
+            bool(inp.keep_trace), inp.metrics is not None,
             float(band), float(inp.duration - ss_window - 1e-9),
             out.code, out.t_end, out.err_stop, out.n_rows, trace, out.last, out.stats, acc,
+            nav is not None, f64(nav.NB) if nav is not None else np.zeros((1, 4)),
+            f64(nav.ND) if nav is not None else np.zeros((1, 1, 4)),
+            np.array(nav.scalars if nav is not None else (0.0,) * 6, dtype=np.float64),
             0, int(inp.n_ctrl) + 1, False, np.zeros((1, 1)), np.zeros((1, 1))]
 
 
@@ -961,7 +1025,7 @@ def run_numba(controller, inp: BatchInput, threads: int | None = None) -> BatchO
     B = inp.B
     A = _kernel_args(controller, B)
     loops = compiled_loop(controller, A.shape[0], inp.plant, inp.R.shape[0], inp.P.shape[0], inp.C is not None,
-                          inp.water)
+                          inp.water, inp.nav is not None)
     out = _allocate(inp)
     _dispatch(loops, _loop_args(inp, out, A), B, threads)
     out.error_message = None
@@ -987,13 +1051,15 @@ def run_hybrid(controller, inp: BatchInput, threads: int | None = None) -> Batch
     :func:`run_numba` does for a compiled law. A law that raises ends every
     running element ``error`` at that sample, as in :func:`run_numpy`.
     """
+    if inp.nav is not None:  # the navigation's state lives inside the loop: a compute() law runs in the numpy one
+        return run_numpy(controller, inp)
     B, Tc, hold, n_ctrl = inp.B, inp.Tc, inp.hold, inp.n_ctrl
     sig_names = tuple(controller.signal_names)
     ns = len(sig_names)
     loops = compiled_external_loop(ns, inp.plant, inp.R.shape[0], inp.P.shape[0], inp.C is not None)
     out = _allocate(inp)
     args = _loop_args(inp, out, np.zeros((0, B)), measure_in_loop=False)
-    S = np.zeros((B, 10))
+    S = np.zeros((B, 11))
     S[:, :6] = inp.X0.T
     O = np.zeros((B, 4 + ns))  # tau_u, tau_r, the signals, singular, the surge the allocation divides by
     args[-3:] = [True, S, O]

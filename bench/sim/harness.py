@@ -1,7 +1,7 @@
 """The harness: how runs are set up, advanced and reported.
 
 A batch of ``B`` runs advances in lockstep semantics: one controller and one
-plant (:mod:`plants.base`, default the paper's ``remus-3dof``); per element a
+plant (:mod:`bench.plants.base`, default the paper's ``remus-3dof``); per element a
 case (reference and initial state), a disturbance, a parameter set of the plant
 and optionally an earth-frame current. The law is told what it runs on
 (:meth:`bench.control.Controller.prepare`, a :class:`bench.control.RunContext`)
@@ -45,6 +45,15 @@ Realistic operation (``SimSettings.actuators``, ``SimSettings.noise``)
   earth-frame current of each element at the control samples, exactly as the
   plant meets it); every other law gets ``None``.
 
+* **Navigation** (:mod:`bench.sim.navigation`, a ``[noise.navigation]`` table,
+  issue 21): the law's position is a filter's estimate (dead reckoning on the
+  DVL and AHRS, delayed acoustic fixes with outliers), its heading and yaw rate
+  carry per-run biases; traces add ``x_nav, y_nav, psi_nav, nav_error``
+  (:func:`trace_columns`). Drawn before the loop, keyed like the noise.
+* **Water** (:func:`bench.sim.currents.current_batch`): a disturbance's
+  ``[current]`` and ``[waves]`` tables, evaluated at the control samples on the
+  batch's reference paths (``R``).
+
 Actuators and noise are declared in :data:`FEATURES`. With ideal actuators and no noise (the
 defaults, the paper's suite) neither is computed: no noise array, no actuator
 step, the same floating-point operations and traces as a plain ZOH loop.
@@ -62,7 +71,11 @@ A run ends early, as a *result* and never an exception, when
   ``SimSettings.error_bound`` (default 100 m);
 * ``singular``: the law reports itself undefined (for the SMC laws
   ``|b| < b_min``, default 1e-5);
-* ``error``: the controller raised; the message carries the exception.
+* ``error``: the controller raised; the message carries the exception;
+* ``reversed``, ``stalled``: on a plant that declares a flight envelope
+  (:attr:`bench.plants.base.Plant.envelope`, issue 21), the surge through the water
+  turned negative, or stayed below the envelope's minimum for longer than it
+  allows (docs/ocean.md).
 
 The row at the stopping time is logged, then the run is frozen.
 
@@ -91,9 +104,10 @@ from bench.scenarios.settings import SimSettings
 from bench.sim import engine as _engine
 from bench.sim.engine import BatchInput, rk4_step
 from bench.sim.currents import current_batch
+from bench.sim.navigation import NAV_COLUMNS, NAV_UNITS, navigation_batch
 from bench.sim.noise import draw_noise_batch
-from plants.base import Plant
-from plants.remus import REMUS_3DOF
+from bench.plants.base import Plant
+from bench.plants.remus import REMUS_3DOF
 
 __all__ = ["ENGINES", "FEATURES", "RunResult", "TRACE_COLUMNS", "TRACE_UNITS", "information_of", "resolve_engine",
            "rk4_step", "sample_hold", "simulate", "simulate_batch", "trace_columns", "trace_units"]
@@ -110,14 +124,17 @@ TRACE_UNITS = {
 FEATURES = frozenset({"actuators", "noise", "currents", "plants", "sample_period"})
 
 
-def trace_columns(plant: Plant, controller: Controller) -> tuple[str, ...]:
-    """A run's trace columns: :data:`TRACE_COLUMNS`, the plant's extra ones, the law's signals."""
-    return TRACE_COLUMNS + tuple(plant.extra_columns) + tuple(controller.signal_names)
+def trace_columns(plant: Plant, controller: Controller, navigation: bool = False) -> tuple[str, ...]:
+    """A run's trace columns: :data:`TRACE_COLUMNS`, the plant's extra ones, the navigation's
+    (:data:`bench.sim.navigation.NAV_COLUMNS`, with ``navigation``), the law's signals."""
+    nav = NAV_COLUMNS if navigation else ()
+    return TRACE_COLUMNS + tuple(plant.extra_columns) + nav + tuple(controller.signal_names)
 
 
-def trace_units(plant: Plant | None = None) -> dict[str, str]:
-    """Units of the base columns and of ``plant``'s extra ones (the law's signals carry their own)."""
-    return dict(TRACE_UNITS) | (dict(plant.extra_units) if plant is not None else {})
+def trace_units(plant: Plant | None = None, navigation: bool = False) -> dict[str, str]:
+    """Units of the base columns, of ``plant``'s extra ones and the navigation's (the law's signals carry their own)."""
+    return (dict(TRACE_UNITS) | (dict(plant.extra_units) if plant is not None else {})
+            | (dict(NAV_UNITS) if navigation else {}))
 
 
 def information_of(controller: Controller) -> Information:
@@ -143,7 +160,7 @@ def sample_hold(controller: Controller, control_period: float) -> int:
         raise InputError(f"controller '{controller.name}': sample_period {period!r} s is not a whole multiple of the "
                          f"control period {control_period!r} s")
     return n
-STATUSES = ("ok", "diverged", "singular", "error")
+STATUSES = ("ok", "diverged", "singular", "error", "stalled", "reversed")
 ENGINES = ("auto", "numpy", "numba", "hybrid")
 
 
@@ -154,7 +171,7 @@ class RunResult:
     controller: str
     case: str
     disturbance: str
-    status: str  #: ok | diverged | singular | error
+    status: str  #: ok | diverged | singular | error | stalled | reversed
     message: str
     t_end: float  #: time the run stopped (s)
     trace: dict[str, np.ndarray]  #: column -> (n,) samples up to t_end; empty with ``keep_trace=False``
@@ -258,7 +275,7 @@ def simulate_batch(
         The plant's kernels (default ``remus-3dof``, the paper's).
     currents : array_like (B, n_ctrl + 2, 2), optional
         The earth-frame current (m/s) at the control samples ``t_k = k T_c``,
-        ``k = 0 .. n_ctrl + 1``, linear in between (:mod:`plants.base`); default:
+        ``k = 0 .. n_ctrl + 1``, linear in between (:mod:`bench.plants.base`); default:
         the disturbances' ``[current]`` tables, drawn by
         :func:`bench.sim.currents.current_batch` (keyed by seed, case,
         disturbance and ``noise_replicates``), none when they have none.
@@ -310,7 +327,7 @@ def simulate_batch(
         raise ValueError(f"noise_replicates: found {len(noise_replicates)} elements, expected {B}")
     C = None
     if currents is None:  # the disturbances' [current] tables, drawn seeded (bench.sim.currents); None without
-        C = current_batch(disturbances, [c.id for c in cases], n_ctrl, Tc, settings.seed, noise_replicates)
+        C = current_batch(disturbances, [c.id for c in cases], n_ctrl, Tc, settings.seed, noise_replicates, R)
     else:
         C = np.ascontiguousarray(np.asarray(currents, dtype=float))
         if C.shape != (B, n_ctrl + 2, 2):
@@ -330,7 +347,9 @@ def simulate_batch(
     N = None if not np.any(settings.noise.stds(info.velocity)) else draw_noise_batch(
         settings.noise, n_ctrl + 1, settings.seed, [c.id for c in cases], [d.id for d in disturbances],
         noise_replicates, info.velocity)
-    inp = BatchInput(R=R, D=D, P=P, X0=x0, Z0=z0, n_ctrl=n_ctrl, Tc=Tc, dt=dt, m=m,
+    nav = navigation_batch(settings.noise.navigation, n_ctrl + 1, Tc, settings.seed, [c.id for c in cases],
+                           [d.id for d in disturbances], noise_replicates)
+    inp = BatchInput(R=R, D=D, P=P, X0=x0, Z0=z0, n_ctrl=n_ctrl, Tc=Tc, dt=dt, m=m, nav=nav,
                      log_every=settings.log_every, error_bound=settings.error_bound, duration=duration,
                      n_signals=len(sig_names), keep_trace=keep_trace,
                      metrics=(float(band), float(ss_window)) if metrics else None, AC=AC, N=N, C=C, hold=hold,
@@ -340,8 +359,8 @@ def simulate_batch(
     out = _run(controller, inp, which, threads, strict=engine == "numba")
     wall = time.perf_counter() - t0
 
-    columns = trace_columns(plant, controller)
-    units = trace_units(plant)
+    columns = trace_columns(plant, controller, nav is not None)
+    units = trace_units(plant, nav is not None)
     sig0 = len(columns) - len(sig_names)
     last_signals = {s: out.last[:, sig0 + j] for j, s in enumerate(sig_names)}
     base = {"settings": settings.as_dict() | {"duration": duration}, "controller": controller.config()}
@@ -361,6 +380,12 @@ def simulate_batch(
             message = f"position error {out.err_stop[i]:.3g} m > bound {settings.error_bound:g} m at t = {t_i:.3f} s"
         elif code == _engine.CODE_ERROR:
             message = out.error_message[i]
+        elif code == _engine.CODE_REVERSED:
+            message = f"surge through the water reversed (below 0 m/s) at t = {t_i:.3f} s: outside {plant.name}'s envelope"
+        elif code == _engine.CODE_STALLED:
+            u_min, t_stall = plant.envelope
+            message = (f"surge through the water below {u_min:g} m/s for more than {t_stall:g} s at t = {t_i:.3f} s: "
+                       f"outside {plant.name}'s envelope")
         else:
             message = ""
         n = int(out.n_rows[i])

@@ -36,14 +36,20 @@ applied inputs exert, logged as ``tau_u, tau_r``: the inputs themselves, or
 ``@WATER_MEAS@`` (the velocity the law measures in the slots of ``u, v``,
 ``m3, m4``: over ground as written, through the water for a law that declares
 ``velocity = "water"``, in a current).
+
+Issue 21's arguments (docs/ocean.md): ``env_on, u_min, t_stall`` the plant's flight envelope (``reversed``
+= code 6, ``stalled`` = code 5, checked after ``singular`` and ``diverged``; the stall counter resumes
+from ``S[i, 10]``); ``nav_on, NB, ND, nav_s`` the navigation layer (:mod:`bench.sim.navigation`: ``DR``
+the dead reckoning, ``NAVFIX`` the filter's update; its columns are written by ``@LAST_EXTRA@`` and
+``@TRACE_EXTRA@`` after the plant's); ``POWER`` the plant's power map (``pw``, in ``@FORCES@``).
 """
 
 # ruff: noqa: F821
 # (KERNEL, RHS, ALLOC, FORCES, REF, CHAN, ACT, MEAS, WATER, _f, np, math, prange: the engine's namespace)
 
 def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_ctrl, Tc, dt, m, log_every,
-            error_bound, keep, want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc,
-            k_begin, k_end, external, S, O):
+            error_bound, env_on, u_min, t_stall, keep, want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc,
+            nav_on, NB, ND, nav_s, k_begin, k_end, external, S, O):
     if code[i] != 0:  # stopped in an earlier segment (never at the start of a whole run)
         return
     x0 = X0[0, i]; x1 = X0[1, i]; x2 = X0[2, i]; x3 = X0[3, i]; x4 = X0[4, i]; x5 = X0[5, i]
@@ -69,12 +75,20 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
     ss_ct_s2 = 0.0; ss_ct_max = -np.inf; ss_at_s2 = 0.0; ss_at_max = -np.inf; ss_head = 0.0
     last_t = 0.0
     n = 0
+    n_below = 0.0  # consecutive control samples with the surge through the water below u_min (the envelope)
+    # the navigation layer (bench.sim.navigation): estimate, variance, the last delay + 1 samples' truth and
+    # estimate, the previous sample's sensors for the dead reckoning
+    fe = int(nav_s[0]); dl = int(nav_s[1]); nb = dl + 1
+    bxa = np.zeros(nb); bya = np.zeros(nb); exa = np.zeros(nb); eya = np.zeros(nb)
+    px = 0.0; py = 0.0; sv = nav_s[5]; dr_psi = 0.0; dr_u = 0.0; dr_v = 0.0; psi_nav = 0.0
+    if nav_on:
+        px = x0 + NB[i, 2]; py = x1 + NB[i, 3]
     h = 0.5 * dt
     w = dt / 6.0
     Ts = hold * Tc  # the law's sample period (s)
     if k_begin > 0:  # a later segment of an external law's run: resume where the last one stopped
         x0 = S[i, 0]; x1 = S[i, 1]; x2 = S[i, 2]; x3 = S[i, 3]; x4 = S[i, 4]; x5 = S[i, 5]
-        au = S[i, 6]; ar = S[i, 7]; tu_prev = S[i, 8]; tr_prev = S[i, 9]
+        au = S[i, 6]; ar = S[i, 7]; tu_prev = S[i, 8]; tr_prev = S[i, 9]; n_below = S[i, 10]
         tv_u = stats[i, 0]; tv_r = stats[i, 1]; pk_u = stats[i, 2]; pk_r = stats[i, 3]
         sq_u = stats[i, 4]; sq_r = stats[i, 5]; ab_u = stats[i, 6]; ab_r = stats[i, 7]
         sn_u = stats[i, 8]; sn_r = stats[i, 9]; n_steps = stats[i, 10]
@@ -89,6 +103,24 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
         t = k * Tc
         ref = REF(t, *R_ARGS)
         sample = k % hold == 0
+        if nav_on:  # dead reckoning on the last sample's sensors, then a fix when one arrives
+            if k > 0:
+                px, py = DR(px, py, dr_psi, dr_u, dr_v, Tc)
+                sv = sv + nav_s[4]
+            jb = k % nb
+            bxa[jb] = x0; bya[jb] = x1; exa[jb] = px; eya[jb] = py
+            if fe > 0 and k % fe == 0 and k >= dl:
+                jj = (k - dl) % nb
+                fdx, fdy, sv = NAVFIX(sv, bxa[jj] + ND[i, k, 0] - exa[jj], bya[jj] + ND[i, k, 1] - eya[jj],
+                                      nav_s[2], nav_s[3])
+                px = px + fdx; py = py + fdy
+                for q in range(nb):
+                    exa[q] = exa[q] + fdx; eya[q] = eya[q] + fdy
+            if noise_on:
+                psi_nav = x2 + NB[i, 0] + NZ[i, k, 2]; dr_u = x3 + NZ[i, k, 3]; dr_v = x4 + NZ[i, k, 4]
+            else:
+                psi_nav = x2 + NB[i, 0]; dr_u = x3; dr_v = x4
+            dr_psi = psi_nav
         if sample:  # the law is sampled; between samples its output is held
             m3 = x3; m4 = x4  # @WATER_MEAS@
             if noise_on:  # the controller sees the measurement
@@ -96,6 +128,8 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
                                               NZ[i, k, 3], NZ[i, k, 4], NZ[i, k, 5])
             else:
                 y0 = x0; y1 = x1; y2 = x2; y3 = m3; y4 = m4; y5 = x5
+            if nav_on:  # the law's position is the estimate; heading and yaw rate carry the run's biases
+                y0 = px; y1 = py; y2 = y2 + NB[i, 0]; y5 = y5 + NB[i, 1]
             o = KERNEL(y0, y1, y2, y3, y4, y5, *Z_ARGS, ref[0], ref[1], ref[2], ref[3], ref[4], ref[5], ref[6], ref[7], *A_ARGS)  # @KERNEL_CALL@
             tu = _f(o[0])  # the command
             tr = _f(o[1])
@@ -117,6 +151,19 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
             c = 1
         elif not (x_fin and tau_fin) or not (err <= error_bound):
             c = 2 if not (x_fin and tau_fin) else 3
+        if env_on:  # the plant's flight envelope, after singular and diverged
+            if cur_on:
+                u_r = x3 - (math.cos(x2) * C[i, k, 0] + math.sin(x2) * C[i, k, 1])
+            else:
+                u_r = x3
+            if u_r < u_min:
+                n_below += 1.0
+            else:
+                n_below = 0.0
+            if c == 0 and u_r < 0.0:
+                c = 6
+            elif c == 0 and n_below * Tc > t_stall + 1e-9:
+                c = 5
         stop = c != 0
         if stop or k == n_ctrl or k % log_every == 0:
             d_1 = CHAN(t, e0, e1, e2, e3, e4, e5, e6, e7)
@@ -251,7 +298,7 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
             pass  # @Z_STEP@
     if external:  # the state the next segment resumes from
         S[i, 0] = x0; S[i, 1] = x1; S[i, 2] = x2; S[i, 3] = x3; S[i, 4] = x4; S[i, 5] = x5
-        S[i, 6] = au; S[i, 7] = ar; S[i, 8] = tu_prev; S[i, 9] = tr_prev
+        S[i, 6] = au; S[i, 7] = ar; S[i, 8] = tu_prev; S[i, 9] = tr_prev; S[i, 10] = n_below
     n_rows[i] = n
     stats[i, 0] = tv_u; stats[i, 1] = tv_r; stats[i, 2] = pk_u; stats[i, 3] = pk_r
     stats[i, 4] = sq_u; stats[i, 5] = sq_r; stats[i, 6] = ab_u; stats[i, 7] = ab_r
@@ -265,18 +312,18 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
 
 
 def run_serial(X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_ctrl, Tc, dt, m, log_every,
-               error_bound, keep, want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats,
-               acc, k_begin, k_end, external, S, O):
+               error_bound, env_on, u_min, t_stall, keep, want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats,
+               acc, nav_on, NB, ND, nav_s, k_begin, k_end, external, S, O):
     for i in range(X0.shape[1]):
         run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_ctrl, Tc, dt, m, log_every,
-                error_bound, keep, want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats,
-                acc, k_begin, k_end, external, S, O)
+                error_bound, env_on, u_min, t_stall, keep, want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats,
+                acc, nav_on, NB, ND, nav_s, k_begin, k_end, external, S, O)
 
 
 def run_parallel(X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_ctrl, Tc, dt, m, log_every,
-                 error_bound, keep, want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats,
-                 acc, k_begin, k_end, external, S, O):
+                 error_bound, env_on, u_min, t_stall, keep, want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats,
+                 acc, nav_on, NB, ND, nav_s, k_begin, k_end, external, S, O):
     for i in prange(X0.shape[1]):
         run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_ctrl, Tc, dt, m, log_every,
-                error_bound, keep, want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats,
-                acc, k_begin, k_end, external, S, O)
+                error_bound, env_on, u_min, t_stall, keep, want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats,
+                acc, nav_on, NB, ND, nav_s, k_begin, k_end, external, S, O)

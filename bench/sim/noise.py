@@ -66,7 +66,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from bench.scenarios.operation import Noise
-from plants.base import current_in_body
+from bench.plants.base import current_in_body
 
 __all__ = [
     "NOISE_DOMAIN",

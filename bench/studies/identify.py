@@ -5,7 +5,7 @@ not get the true one. This study flies standard manoeuvres on a registered
 plant through the harness (:func:`bench.sim.harness.simulate`, the loop every
 run of the benchmark uses, with the clock case and straight-flight speed of
 :mod:`bench.studies.manoeuvre`), and fits, by one joint weighted linear least
-squares, the structure of the paper's eq (2) (:func:`plants.remus.remus_rhs`)
+squares, the structure of the paper's eq (2) (:func:`bench.plants.remus.remus_rhs`)
 in the masses ``m11 = m - X_udot``, ``m22 = m - Y_vdot``, ``m33 = I_z - N_rdot``::
 
     m11 u' - m22 v r - X_u u        = tau_u     (surge, N)
@@ -305,8 +305,8 @@ def fit(samples: dict[str, np.ndarray], passes: int = 3, vehicle: dict[str, floa
 
 
 def params_from_theta(theta: np.ndarray, name: str, vehicle: dict[str, float] = VEHICLE):
-    """The :class:`plants.remus.RemusParams` of ``theta`` (``X_udot = m - m11`` etc.)."""
-    from plants.remus import RemusParams
+    """The :class:`bench.plants.remus.RemusParams` of ``theta`` (``X_udot = m - m11`` etc.)."""
+    from bench.plants.remus import RemusParams
 
     m, I_z = vehicle["m"], vehicle["I_z"]
     m11, m22, m33, X_u, Y_v, N_r = (float(x) for x in theta)
@@ -335,7 +335,7 @@ def simulation_error(params, trace: dict[str, np.ndarray], window: float = WINDO
     """The model ``params`` (remus-3dof) driven by the logged commands from the logged state over
     ``window`` s windows (back to back): RMS and max of the speed error (m/s) and yaw-rate error (rad/s)
     over every logged row of every window, and the heading error at the windows' ends (rad)."""
-    from plants.remus import REMUS_3DOF
+    from bench.plants.remus import REMUS_3DOF
 
     t = trace["t"]
     n_w = int((t[-1] + 1e-9) // window)
@@ -377,7 +377,7 @@ class Identified:
     params: str
     actuators: str
     name: str
-    model: Any  #: the identified :class:`plants.remus.RemusParams`
+    model: Any  #: the identified :class:`bench.plants.remus.RemusParams`
     theta: np.ndarray  #: (m11, m22, m33, X_u, Y_v, N_r) as fitted
     fit_residuals: dict[str, dict[str, float]]
     held_out_residuals: dict[str, dict[str, float]]
@@ -457,7 +457,7 @@ def identify(plant: str, params: str | None = None, actuators: str | None = None
     manoeuvre at a fifth of its length (for tests). ``name``: the set's name
     (default ``<plant without 'remus-'>-identified``).
     """
-    from plants.remus import PAPER
+    from bench.plants.remus import PAPER
 
     plant_obj, _, act_name = _plant_and_actuators(plant, actuators)
     p_obj = plant_obj.params(params)
@@ -500,7 +500,7 @@ def _q(s: str) -> str:
 
 
 def to_toml(result: Identified) -> str:
-    """The set as a ``plants/remus-3dof.toml`` file (read by :func:`plants.remus.load_parameter_sets`)."""
+    """The set as a ``plants/remus-3dof.toml`` file (read by :func:`bench.plants.remus.load_parameter_sets`)."""
     p, n = result.model, result.name
     fitted = "fitted by bench identify: joint weighted linear least squares of eq (2) (bench/studies/identify.py)"
     known = f"the vehicle's, known: the value of {result.plant} ({result.params}), not fitted"
@@ -565,7 +565,7 @@ def identify_command(plant: str, params: str | None = None, out: Path | None = N
     import re
 
     from bench.logs.atomic import atomic_write_text
-    from plants.remus import PAPER, PRESTERO2001
+    from bench.plants.remus import PAPER, PRESTERO2001
 
     plant_obj = registry.plants.get(plant)  # an unknown plant: bad input
     plant_obj.params(params)  # an unknown set: bad input

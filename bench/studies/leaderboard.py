@@ -1,4 +1,4 @@
-"""``bench leaderboard``: every law ranked per suite and case, from a seeded Monte Carlo sweep, with 95 % intervals.
+"""``bench leaderboard``: every law ranked per suite, at its defaults and tuned, in rank groups on common draws.
 
 A leaderboard file (``datasets/leaderboards/<id>.toml``, see
 ``datasets/leaderboards/leaderboard.toml``) is a sweep file (:mod:`bench.studies.sweep`:
@@ -7,67 +7,68 @@ controllers, cases, disturbances, replicates, seed, the ``[plant]``,
 ``[variants]``) with a list of ``suites``: for each suite a sweep runs under
 that suite's settings (control period, actuator set, measurement noise),
 plant and parameter set, the controllers' nominal model and the suite's gains
-files per law (``datasets/suites/<suite>.toml``: the suite ``remus`` runs
-``los`` with its REMUS-scale gains), into ``build/leaderboard/<id>-<suite>/``
-(resumable: a rerun computes only what changed). Its cases and disturbances
-are the file's ``cases`` and ``disturbances`` when it lists them (then for
-every suite), else each suite's own (the paper's three cases and four
-disturbances; the remus suite's four missions and three currents). The plant
-dispersion is the file's ``[plant]`` table on each suite's plant: without
-``coefficients``, each plant's own hydrodynamic coefficients
-(:mod:`bench.studies.sweep`). The draws of a replicate
-are keyed by (sweep id, case, disturbance, replicate), never by the law:
-every law meets exactly the same plants, disturbances, initial states (and
-noise): common random numbers.
+files per law (``datasets/suites/<suite>.toml``), into
+``build/leaderboard/<id>-<suite>/`` (resumable: a rerun computes only what
+changed). Cases and disturbances are the file's when it lists them, else each
+suite's own. The draws of a replicate are keyed by (sweep id, case,
+disturbance, replicate), never by the law: every entry meets the same plants,
+disturbances, initial states and noise (common random numbers). These are the
+*test draws*; tuning (``bench tune --suite``) draws under another key.
 
-Score (stated on the page): the *capped steady-state error*, the mean over a
-case's runs (every disturbance, every replicate) of the run's steady-state
-RMS position error (m, last ``ss_window`` s) if the run succeeded
-(:func:`bench.analysis.metrics.run_metrics`'s ``success``: finished, and within the
-tube, default 1 m, over the steady state), else the tube itself. Lower is
-better; a law that fails everything scores the tube. Beside it: the success
-rate, the steady-state RMS error among the successful runs, the RMS surge
-force and yaw moment ``sqrt(effort / t_end)`` (N, N m), the smoothness
-(mean ``|increment|`` per second of each command) and the law's median
-compute time per sample where it is measured. Each law's row names its
-information contract (``information``: what it designs on, the velocity it
-measures, what it knows of the current, its preview;
-:class:`bench.control.Information`), so a table says which entries knew more.
+Entries: every law of ``controllers`` at its defaults (the suite's gains file
+where the suite names one), and, when ``tuned = true`` (the default) and a
+file ``<gains dir>/<suite>/<law>.toml`` exists (``bench tune --suite S
+--controller L --budget N`` writes them; the gains dir is the data folder's
+``gains/`` unless ``--gains-dir``), the same law tuned, ``law@tuned``, with
+that file's ``[tuning]`` (budget, sampler, seed, best tuning score) on the page.
+``run_leaderboard(..., tune=N)`` (``bench leaderboard --tune N``) first tunes
+every law without such a file with budget ``N`` (:func:`tune_entries`).
 
-Intervals: 95 % percentile bootstrap (``bootstrap`` resamples, seeded) over
-the case's (disturbance, replicate) cells, the *same* resampled cells for
-every law (paired, as the draws are), so the intervals of two laws reflect
-the same uncertainty about the draws.
+A third-party law (installed as a plugin) joins with ``entries``
+(``bench leaderboard --controller NAME [--gains FILE]``): the same protocol for
+that entry alone, in the shipped laws' folders (their chunks are kept, so only
+the entry is computed), merged into the page, with its manifest
+(``<out>/entries/<NAME>.json``: the distribution and version that provide the
+law, its gains file and digest, the fingerprints of its runs).
 
-Variants: ``"smc@tuned" = "datasets/gains/smc-tuned-offset-line.toml"`` in
-``[variants]`` runs ``smc`` with that file's gains under the name
-``smc@tuned``, beside ``smc`` with its defaults; the page names every law's
-gains (defaults, or the file). The path is found as a suite's gains entry is
-(:func:`bench.studies.sweep.variant_gains_path`: ids and ``datasets/...``
-from the data folder, else beside the leaderboard file), so a shipped
-leaderboard works from an installed wheel.
+The statistics (stratified bootstrap, paired comparisons, rank groups) are
+:mod:`bench.analysis.ranking`'s, the tables :mod:`bench.studies.leaderboard_tables`',
+the page :mod:`bench.studies.leaderboard_page`'s; ``docs/leaderboard.md`` states the protocol.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import sys
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from bench import registry
 from bench.errors import ScenarioError
 from bench.scenarios.tables import data_dir, read_toml
+from bench.studies.leaderboard_page import _command
+from bench.studies.leaderboard_tables import law_distribution, law_information, tuning_info
 
-__all__ = ["DEFAULT_OUT", "Leaderboard", "law_information", "leaderboard_markdown", "leaderboard_path",
-           "leaderboard_table", "load_leaderboard", "run_leaderboard", "write_leaderboard"]
+__all__ = ["DEFAULT_OUT", "Entry", "Leaderboard", "entry_manifest", "law_information", "leaderboard_path",
+           "leaderboard_table",
+           "load_leaderboard", "run_leaderboard", "stage", "tune_entries", "tuning_info", "write_leaderboard"]
 
 DEFAULT_OUT = Path("build/leaderboard")
-_OWN_KEYS = ("suites", "tube", "bootstrap", "reports_file")
 #: keys a leaderboard takes from each suite, never from its own file
 _SUITE_ONLY = ("params", "model", "simulation.actuators", "noise")
+TUNED = "tuned"  #: the label of a tuned entry (``law@tuned``)
+
+
+@dataclass(frozen=True)
+class Entry:
+    """A third-party entry: a registered law (a plugin), with a gains file or its defaults."""
+
+    name: str
+    gains: str = ""  #: gains file, empty for the defaults
 
 
 @dataclass(frozen=True)
@@ -79,9 +80,12 @@ class Leaderboard:
     source: str
     suites: tuple[str, ...]
     sweeps: tuple[Any, ...]  #: a :class:`bench.studies.sweep.SweepSpec` per suite
-    tube: float  #: m, the score's cap and the success tube
+    tube: float  #: m, the score's cap
     bootstrap: int  #: resamples of the intervals
     reports_file: str  #: file name of the page in the reports folder
+    tuned: bool = True  #: rank ``law@tuned`` where a tuned gains file exists
+    gains_dir: str = ""  #: where the tuned gains files are (``<dir>/<suite>/<law>.toml``)
+    entries: tuple[Entry, ...] = ()  #: third-party entries
 
 
 def leaderboard_path(name_or_path: str | Path) -> Path:
@@ -91,20 +95,24 @@ def leaderboard_path(name_or_path: str | Path) -> Path:
     return data_dir() / "leaderboards" / f"{name_or_path}.toml"
 
 
-def _command(lb: Leaderboard) -> str:
-    """The command that regenerates ``lb``'s page, with no absolute path: ``bench leaderboard [ID]`` for a
-    shipped file, else the file's path relative to the current folder (its name alone if it is elsewhere)."""
-    src = Path(lb.source).resolve()
-    if src == (data_dir() / "leaderboards" / f"{src.stem}.toml").resolve():
-        return "bench leaderboard" + ("" if src.stem == "leaderboard" else f" {src.stem}")
-    try:
-        return f"bench leaderboard {src.relative_to(Path.cwd().resolve()).as_posix()}"
-    except ValueError:
-        return f"bench leaderboard {src.name}"
+def stage(message: str, on: bool = True) -> None:
+    """A progress line (stderr, one per stage; ``-q`` silences it)."""
+    if on:
+        print(f"leaderboard: {message}", file=sys.stderr, flush=True)
 
 
-def load_leaderboard(name_or_path: str | Path = "leaderboard") -> Leaderboard:
-    """Read and resolve a leaderboard file; bad input is a one-line :class:`ScenarioError`."""
+def tuned_path(gains_dir: str | Path, suite: str, law: str) -> Path:
+    """Where the tuned gains of ``law`` on ``suite`` are: ``<gains dir>/<suite>/<law>.toml``."""
+    return Path(gains_dir or data_dir() / "gains") / suite / f"{law}.toml"
+
+
+def load_leaderboard(name_or_path: str | Path = "leaderboard", *, entries=(), gains_dir: str | Path = "",
+                     tuned: bool | None = None) -> Leaderboard:
+    """Read and resolve a leaderboard file; bad input is a one-line :class:`ScenarioError`.
+
+    ``entries``: third-party :class:`Entry` objects ranked beside the file's
+    laws; ``gains_dir``: where tuned gains files are (default the data
+    folder's ``gains/``); ``tuned``: override the file's ``tuned``."""
     from bench.scenarios.suites import resolve_suite
     from bench.studies.sweep import parse_sweep
 
@@ -126,10 +134,22 @@ def load_leaderboard(name_or_path: str | Path = "leaderboard") -> Leaderboard:
     if not (isinstance(reports_file, str) and reports_file.endswith(".md") and "/" not in reports_file):
         raise ScenarioError(f"{where}: field 'reports_file': found {reports_file!r}, expected a file name "
                             "ending in .md")
+    file_tuned = table.pop("tuned", True)
+    if not isinstance(file_tuned, bool):
+        raise ScenarioError(f"{where}: field 'tuned': found {file_tuned!r}, expected true or false")
+    tuned = file_tuned if tuned is None else bool(tuned)
     for key in ("params", "model"):
         if key in table:
             raise ScenarioError(f"{where}: field '{key}': a leaderboard takes each suite's plant and model, "
                                 f"expected no '{key}'")
+    entries = tuple(entries)
+    for e in entries:
+        if e.name not in registry.controllers:
+            raise ScenarioError(f"option '--controller': found {e.name!r}, expected a registered controller "
+                                f"({', '.join(registry.controllers.names())})")
+        if e.name in table.get("controllers", ()):
+            raise ScenarioError(f"option '--controller': found {e.name!r}, expected a law not already in "
+                                f"{where}'s controllers")
     sweeps = []
     for name in suites:
         try:
@@ -140,15 +160,38 @@ def load_leaderboard(name_or_path: str | Path = "leaderboard") -> Leaderboard:
         for key, kind in (("cases", registry.cases), ("disturbances", registry.disturbances)):
             if key not in table:  # each suite's own (empty in a suite: every registered one)
                 sub[key] = list(getattr(suite, key)) or kind.names()
+        controllers = list(table.get("controllers", ["smc"])) + [e.name for e in entries]
+        variants = dict(table.get("variants", {}))
+        if tuned:
+            for law in [c for c in controllers if "@" not in c]:
+                p = tuned_path(gains_dir, suite.id, law)
+                if p.is_file():
+                    controllers.append(f"{law}@{TUNED}")
+                    variants[f"{law}@{TUNED}"] = str(p)
+        sub["controllers"], sub["variants"] = controllers, variants
         spec = parse_sweep(sub, where, plant=suite.plant)
         sim = suite.simulation
         if spec.simulation.duration is not None:
             sim = replace(sim, duration=spec.simulation.duration)
         spec = replace(spec, simulation=sim, title=f"{table.get('title', lb_id)}: suite {suite.id}",
-                       variants=_with_suite_gains(spec, suite))
+                       variants=_with_entry_gains(_with_suite_gains(spec, suite), entries))
         sweeps.append(spec)
     return Leaderboard(lb_id, str(table.get("title", "")), where, tuple(suites), tuple(sweeps), float(tube),
-                       int(boot), reports_file)
+                       int(boot), reports_file, tuned, str(gains_dir or ""), entries)
+
+
+def _with_entry_gains(variants: tuple, entries) -> tuple:
+    """An entry with ``--gains`` runs under its own name with that file's gains (checked by the law's gains
+    dataclass, as a variant's are)."""
+    from bench.studies.sweep import Variant, resolve_variants
+
+    files = {}
+    for e in entries:
+        if e.gains:
+            (v,) = resolve_variants((f"{e.name}@gains",), {f"{e.name}@gains": e.gains}, "option '--gains'")
+            files[e.name] = v
+    return tuple(Variant(v.name, v.base, files[v.name].gains_file, files[v.name].overrides)
+                 if v.name == v.base and v.name in files else v for v in variants)
 
 
 def _with_suite_gains(spec, suite) -> tuple:
@@ -156,234 +199,134 @@ def _with_suite_gains(spec, suite) -> tuple:
     from bench.scenarios.gains import suite_gains
     from bench.studies.sweep import Variant
 
+    variants = list(spec.variants) or [spec.variant(c) for c in spec.controllers]
     if not suite.gains:
-        return spec.variants
+        return tuple(variants)
     own = suite_gains(suite)
     files = suite.gains_files()
     out = []
-    for name in spec.controllers:
-        v = spec.variant(name)
-        if name == v.base and name in own:  # a plain law: the suite's file (a variant keeps its own)
-            v = Variant(name, name, files[name].as_posix(), tuple(sorted(own[name].items())))
+    for v in variants:
+        if v.name == v.base and v.name in own:  # a plain law: the suite's file (a variant keeps its own)
+            v = Variant(v.name, v.name, files[v.name].as_posix(), tuple(sorted(own[v.name].items())))
         out.append(v)
     return tuple(out)
 
 
+def _sweep_with(spec, controllers):
+    """``spec`` restricted to ``controllers`` (its draws unchanged: the sweep id is the same)."""
+    return replace(spec, controllers=tuple(controllers),
+                   variants=tuple(v for v in spec.variants if v.name in controllers))
+
+
 def run_leaderboard(lb: Leaderboard, out: Path = DEFAULT_OUT, workers: int | None = None, progress: bool = True,
                     log=print) -> dict[str, Path]:
-    """Run (or resume) each suite's sweep; returns suite -> its ``runs.parquet``."""
+    """Run (or resume) each suite's sweep; returns suite -> its ``runs.parquet``.
+
+    Progress: a line per suite (stderr) and, when stderr is not a terminal, a
+    line a minute from the sweep (:class:`bench.studies.sweep.PipeProgress`)."""
     from bench.studies.sweep import run_sweep
 
     files = {}
-    for suite, spec in zip(lb.suites, lb.sweeps):
+    t0 = time.perf_counter()
+    for k, (suite, spec) in enumerate(zip(lb.suites, lb.sweeps), 1):
+        n = len(spec.controllers) * spec.runs_per_controller()
+        stage(f"suite {suite} ({k} of {len(lb.suites)}): {len(spec.controllers)} entries x "
+              f"{spec.runs_per_controller()} runs = {n} runs", progress)
         manifest = run_sweep(spec, Path(out) / spec.id, workers=workers, progress=progress, log=log)
+        stage(f"suite {suite}: {manifest['computed_runs']} runs computed, {manifest['resumed_runs']} kept, "
+              f"{manifest['wall_time']:.0f} s (total {time.perf_counter() - t0:.0f} s)", progress)
         files[suite] = Path(manifest["runs_file"])
+        for e in lb.entries:
+            _write_manifest(lb, e, spec, Path(out), manifest)
     return files
 
 
-# ---------------------------------------------------------------------------
-# the table
-# ---------------------------------------------------------------------------
-def _ci(values: np.ndarray, idx: np.ndarray, stat) -> tuple[float, float, float]:
-    """``stat`` of ``values`` and its 95 % percentile interval over the resampled index sets ``idx`` (n_boot, n)."""
-    point = stat(values)
-    boots = np.array([stat(values[i]) for i in idx])
-    boots = boots[np.isfinite(boots)]
-    if not math.isfinite(point) or len(boots) < 0.5 * len(idx):
-        return point, math.nan, math.nan
-    lo, hi = np.percentile(boots, [2.5, 97.5])
-    return point, float(lo), float(hi)
+def tune_entries(lb: Leaderboard, budget: int, gains_dir: str | Path, reports_dir: Path | None,
+                 workers: int | None = None, progress: bool = True, laws=None, out: Path = DEFAULT_OUT) -> list[Path]:
+    """Tune every plain law of every suite with ``budget`` trials where no tuned file of at least that budget
+    exists (:func:`bench.studies.tune_suite.tune_suite_law`, on its tuning draws, its studies under
+    ``<out>/tune``: an interrupted tuning resumes); returns the gains files written."""
+    from bench.studies.sweep import executor_for
+    from bench.studies.tune_suite import tune_suite_law
 
-
-def _mean(v: np.ndarray) -> float:
-    v = v[np.isfinite(v)]
-    return float(np.mean(v)) if len(v) else math.nan
-
-
-def law_information(name: str, base: str | None = None) -> str:
-    """The compact information contract (:meth:`bench.control.Information.compact`) of the law ``name``, a
-    registered law or a variant of the registered ``base`` (``smc@tuned``: ``smc``'s); empty when neither is
-    registered."""
-    from bench.control import Information
-
-    for candidate in (name, base, name.split("@", 1)[0]):
-        if candidate and candidate in registry.controllers:
-            info = getattr(registry.controllers.get(candidate), "information", None)
-            return info.compact() if isinstance(info, Information) else ""
-    return ""
-
-
-def leaderboard_table(runs, tube: float = 1.0, bootstrap: int = 2000, seed: int = 0,
-                      information: dict[str, str] | None = None):
-    """Per case and law: the score and the figures beside it, each ``(value, lo, hi)``, ranked by score.
-
-    ``runs``: a sweep's ``runs.parquet`` as a DataFrame. Returns a DataFrame
-    with ``case, rank, controller, information`` and for each figure ``<name>``,
-    ``<name>_lo``, ``<name>_hi`` (see the module docstring). ``information``:
-    law name -> its compact information contract; by default each law's
-    (:func:`law_information`).
-    """
-    import pandas as pd
-
-    rows = []
-    for case, g in runs.groupby("case", sort=False):
-        cells = g[["disturbance", "replicate"]].drop_duplicates().sort_values(["disturbance", "replicate"])
-        keys = list(map(tuple, cells.to_numpy()))
-        n = len(keys)
-        rng = np.random.default_rng([seed, n])
-        idx = rng.integers(0, n, size=(bootstrap, n))  # the same resampled cells for every law (paired)
-        for ctrl, h in g.groupby("controller", sort=False):
-            h = h.set_index(["disturbance", "replicate"]).reindex(keys)
-            ok = (h["status"] == "ok").to_numpy()
-            with np.errstate(invalid="ignore"):  # finished (ss metrics defined) and inside the tube
-                success = ok & (h["ss_max_error"].to_numpy(dtype=float) <= tube)
-            ss = h["ss_rms_error"].to_numpy(dtype=float)
-            capped = np.where(success, np.minimum(ss, tube), tube)
-            t_end = h["t_end"].to_numpy(dtype=float)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                rms_u = np.where(ok & (t_end > 0), np.sqrt(h["effort_u"].to_numpy(dtype=float) / t_end), np.nan)
-                rms_r = np.where(ok & (t_end > 0), np.sqrt(h["effort_r"].to_numpy(dtype=float) / t_end), np.nan)
-            ss_ok = np.where(success, ss, np.nan)
-            info = (information or {}).get(ctrl)
-            row: dict[str, Any] = {"case": case, "controller": ctrl,
-                                   "information": law_information(ctrl) if info is None else info, "runs": n}
-            figures = {
-                "score": (capped, lambda v: float(np.mean(v))),
-                "success": (success.astype(float), lambda v: float(np.mean(v))),
-                "ss_rms_ok": (ss_ok, _mean),
-                "rms_tau_u": (rms_u, _mean),
-                "rms_tau_r": (rms_r, _mean),
-                "smooth_u": (np.where(ok, h["smooth_u"].to_numpy(dtype=float), np.nan), _mean),
-                "smooth_r": (np.where(ok, h["smooth_r"].to_numpy(dtype=float), np.nan), _mean),
-            }
-            for name, (values, stat) in figures.items():
-                row[name], row[f"{name}_lo"], row[f"{name}_hi"] = _ci(values, idx, stat)
-            ct = h["compute_time_median"].to_numpy(dtype=float) if "compute_time_median" in h else np.array([])
-            row["compute_time"] = float(np.nanmedian(ct)) if np.isfinite(ct).any() else math.nan
-            rows.append(row)
-    df = pd.DataFrame(rows)
-    if len(df):
-        df = df.sort_values(["case", "score", "success"], ascending=[True, True, False], kind="stable")
-        df["rank"] = df.groupby("case").cumcount() + 1
-    return df
-
-
-def _fmt(value: float, lo: float = math.nan, hi: float = math.nan, pct: bool = False) -> str:
-    from bench.report.tables import format_number
-
-    def f(v):
-        return "-" if not math.isfinite(v) else (f"{100 * v:.0f}%" if pct else format_number(v))
-
-    if not math.isfinite(value):
-        return "-"
-    return f(value) + (f" [{f(lo)}, {f(hi)}]" if math.isfinite(lo) else "")
-
-
-def _gains_text(spec, controller: str) -> str:
-    v = spec.variant(controller)
-    return f"`{_relative(v.gains_file)}`" if v.gains_file else "defaults"
-
-
-def _relative(path: str) -> str:
-    """A gains file as the page names it: relative to the data folder's parent (``datasets/gains/...``)."""
-    p = Path(path)
+    written = []
+    t0 = time.perf_counter()
+    pool = executor_for("local", workers=workers, keep=True)  # one pool for every tuning: workers start once
     try:
-        return (Path("datasets") / p.resolve().relative_to(data_dir().resolve())).as_posix()
-    except ValueError:
-        return p.as_posix()
+        for suite, spec in zip(lb.suites, lb.sweeps):
+            plain = [c for c in spec.controllers if "@" not in c and (laws is None or c in laws)]
+            for k, law in enumerate(plain, 1):
+                path = tuned_path(gains_dir, suite, law)
+                if path.is_file() and int(tuning_info(path).get("budget", 0) or 0) >= budget:
+                    stage(f"tune {suite} {law}: kept {path} (budget {tuning_info(path).get('budget')})", progress)
+                    continue
+                stage(f"tune {suite} {law} ({k} of {len(plain)}): {budget} trials (total "
+                      f"{time.perf_counter() - t0:.0f} s)", progress)
+                tune_suite_law(suite, law, budget, leaderboard=lb, gains_out=path, out=Path(out) / "tune",
+                               trials_dir=None if reports_dir is None else Path(reports_dir) / "tune",
+                               workers=workers, progress=progress, pool=pool)
+                written.append(path)
+    finally:
+        pool.close()
+    return written
 
 
-def _limits_text(spec) -> str:
-    """The suite's actuator limits in the plant's own inputs (a force and moment, or thrust and rudder angle)."""
-    act = spec.simulation.actuators
-    if act.is_ideal:
-        return "ideal"
-    plant = registry.plants.get(spec.plant_id)
-    (a1, a2), (u1, u2) = plant.input_names, plant.input_units
-    return f"`{act.name}` (|{a1}| <= {act.tau_u_max:.3g} {u1}, |{a2}| <= {act.tau_r_max:.3g} {u2})"
+def entry_manifest(lb: Leaderboard, entry: Entry, spec, sweep_manifest: dict | None = None) -> dict[str, Any]:
+    """What identifies a third-party entry's results: the law's provider, gains, information, runs."""
+    import inspect
+
+    cls = registry.controllers.get(entry.name)
+    dist, version = law_distribution(entry.name)
+    gains_digest = hashlib.sha256(Path(entry.gains).read_bytes()).hexdigest()[:16] if entry.gains else ""
+    names = [c for c in spec.controllers if c.split("@", 1)[0] == entry.name]
+    return {"entry": entry.name, "distribution": dist, "version": version, "module": cls.__module__,
+            "source": (inspect.getsourcefile(cls) and Path(inspect.getsourcefile(cls)).name) or "",
+            "gains": Path(entry.gains).name if entry.gains else "defaults", "gains_sha256": gains_digest,
+            "information": law_information(entry.name), "leaderboard": lb.id, "suite": spec.id,
+            "runs": {n: spec.runs_per_controller() for n in names},
+            "fingerprints": {n: spec.fingerprint(n) for n in names},
+            "sweep_wall_time": (sweep_manifest or {}).get("wall_time")}
 
 
-def _draws_text(spec) -> str:
-    s = spec
-    return (f"{s.replicates} replicates of each case x disturbance; plant coefficients "
-            f"{', '.join(s.plant.coefficients) or '(none)'} each x U[{1 - s.plant.spread:g}, {1 + s.plant.spread:g}] "
-            f"(the laws keep their nominal model); disturbance amplitudes (and a current's speed) x "
-            f"U[{1 - s.disturbance.amplitude_spread:g}, {1 + s.disturbance.amplitude_spread:g}] and phases + "
-            f"U[-{s.disturbance.phase_spread:.3g}, {s.disturbance.phase_spread:.3g}] rad; initial-state offsets "
-            f"N(0, sigma), sigma = {list(s.initial_state.sigma)} (m, m, rad, m/s, m/s, rad/s); seed {s.seed}")
+def _write_manifest(lb, entry, spec, out: Path, sweep_manifest) -> None:
+    from bench.logs.atomic import atomic_write_text
+
+    path = out / "entries" / f"{entry.name}.json"
+    old = json.loads(path.read_text()) if path.is_file() else {}
+    old = old if isinstance(old, dict) and old.get("leaderboard") == lb.id else {}
+    old.setdefault("suites", {})[spec.id] = entry_manifest(lb, entry, spec, sweep_manifest)
+    old.update(entry=entry.name, leaderboard=lb.id)
+    atomic_write_text(path, json.dumps(old, indent=2, sort_keys=True, default=str) + "\n")
 
 
-def leaderboard_markdown(lb: Leaderboard, tables: dict[str, Any]) -> str:
-    """The page: per suite and case, every law ranked by the score, each figure with its interval."""
-    from bench.report.figures import case_order
+def leaderboard_table(runs, tube: float = 1.0, bootstrap: int = 2000, seed: int = 0, information=None):
+    """Per case, every entry in rank groups (:func:`bench.studies.leaderboard_tables.leaderboard_table`)."""
+    from bench.studies.leaderboard_tables import leaderboard_table as table
 
-    spec0 = lb.sweeps[0]
-    s = spec0
-    lines = ["# Leaderboard" + (f": {lb.title}" if lb.title else ""), "",
-             f"Regenerated by `{_command(lb)}` (see `docs/leaderboard.md`); "
-             "nothing here is edited by hand. A seeded Monte Carlo sweep per suite; every law meets the same draws "
-             "(common random numbers).", "",
-             "**Score** (lower is better): the *capped steady-state error*, the mean over a case's runs (every "
-             f"disturbance, every replicate) of the run's steady-state RMS position error (m, last "
-             f"{s.metrics.ss_window:g} s) when the run succeeded, else the tube, {lb.tube:g} m. A run succeeds when "
-             f"it finishes and stays within {lb.tube:g} m of the reference over the steady state. Beside it: the "
-             "success rate, the steady-state RMS error of the successful runs, the RMS surge force and yaw "
-             "moment (`sqrt(effort / t_end)`), the smoothness (mean |increment| of each command per second) and "
-             "the law's median compute time per sample where it is measured (numpy-loop laws; the compiled "
-             "kernels' ~0.1 us per step is in `reports/perf.md`).", "",
-             f"**Intervals**: 95 % percentile bootstrap, {lb.bootstrap} resamples of the case's (disturbance, "
-             "replicate) cells, the same resampled cells for every law. Figures to 3 significant digits.", "",
-             "**Draws** per replicate, keyed by sweep, case, disturbance and replicate, never by the law (each "
-             "suite's plant coefficients are its own plant's; the figures per suite below).", ""]
-    lines += ["## Laws and gains", "", "| law | base | " + " | ".join(f"gains, suite `{n}`" for n in lb.suites) + " |",
-              "|---|---|" + "---|" * len(lb.suites)]
-    for c in s.controllers:
-        v = s.variant(c)
-        lines.append(f"| `{c}` | `{v.base}` | " + " | ".join(_gains_text(sp, c) for sp in lb.sweeps) + " |")
-    lines.append("")
-    for suite, spec in zip(lb.suites, lb.sweeps):
-        df = tables[suite]
-        sim = spec.simulation
-        model = spec.model.name if spec.model is not None else "paper"
-        lines += [f"## Suite `{suite}`", "",
-                  f"Plant `{spec.plant_id}`, parameter set `{spec.params.name}`; the laws' nominal model "
-                  f"`{model}`; control period {sim.control_period:g} s; actuators {_limits_text(spec)}; "
-                  f"measurement noise {'none' if sim.noise.is_zero else 'on (the suite file)'}; "
-                  f"{len(spec.disturbances)} disturbances ({', '.join(d.id for d in spec.disturbances)}) x "
-                  f"{spec.replicates} replicates per case. Draws: {_draws_text(spec)}.", ""]
-        for case in case_order(df["case"].unique()):
-            sub = df[df["case"] == case].sort_values("rank")
-            lines += [f"### `{case}`", "",
-                      "| rank | law | information | score (m) | success | ss RMS, successful (m) | RMS tau_u (N) "
-                      "| RMS tau_r (N m) | smoothness u (N/s) | smoothness r (N m/s) | compute (ms) |",
-                      "|---|---|---|---|---|---|---|---|---|---|---|"]
-            for r in sub.itertuples():
-                ct = "-" if not math.isfinite(r.compute_time) else f"{1e3 * r.compute_time:.3g}"
-                lines.append(f"| {r.rank} | `{r.controller}` | {r.information or '-'} | "
-                             f"{_fmt(r.score, r.score_lo, r.score_hi)} | "
-                             f"{_fmt(r.success, r.success_lo, r.success_hi, pct=True)} | "
-                             f"{_fmt(r.ss_rms_ok, r.ss_rms_ok_lo, r.ss_rms_ok_hi)} | "
-                             f"{_fmt(r.rms_tau_u, r.rms_tau_u_lo, r.rms_tau_u_hi)} | "
-                             f"{_fmt(r.rms_tau_r, r.rms_tau_r_lo, r.rms_tau_r_hi)} | "
-                             f"{_fmt(r.smooth_u, r.smooth_u_lo, r.smooth_u_hi)} | "
-                             f"{_fmt(r.smooth_r, r.smooth_r_lo, r.smooth_r_hi)} | {ct} |")
-            lines.append("")
-    return "\n".join(lines).rstrip() + "\n"
+    return table(runs, tube, bootstrap, seed, information)
 
 
-def write_leaderboard(lb: Leaderboard, files: dict[str, Path], reports_dir: Path | None) -> tuple[Path | None, dict]:
-    """Compute each suite's table from its runs and write the page (atomically); returns (page, tables)."""
+def write_leaderboard(lb: Leaderboard, files: dict[str, Path], reports_dir: Path | None,
+                      progress: bool = False) -> tuple[Path | None, dict]:
+    """Compute each suite's tables from its runs, draw the figures and write the page (atomically);
+    returns (page, suite -> :class:`bench.studies.leaderboard_tables.SuiteTables`)."""
     import pandas as pd
 
     from bench.logs.atomic import atomic_write_text
+    from bench.studies.leaderboard_page import leaderboard_markdown, write_figures
+    from bench.studies.leaderboard_tables import suite_tables
 
     tables = {}
     for suite, spec in zip(lb.suites, lb.sweeps):
+        t0 = time.perf_counter()
         runs = pd.read_parquet(files[suite])
         info = {c: law_information(c, spec.variant(c).base) for c in spec.controllers}
-        tables[suite] = leaderboard_table(runs, lb.tube, lb.bootstrap, spec.seed, info)
+        tables[suite] = suite_tables(runs, lb.tube, lb.bootstrap, spec.seed, spec.simulation.actuators.is_ideal,
+                                     list(spec.controllers), info)
+        stage(f"suite {suite}: tables in {time.perf_counter() - t0:.1f} s", progress)
     page = None
     if reports_dir is not None:
+        figures = write_figures(lb, tables, Path(reports_dir))
         page = Path(reports_dir) / lb.reports_file
-        atomic_write_text(page, leaderboard_markdown(lb, tables))
+        atomic_write_text(page, leaderboard_markdown(lb, tables, figures, Path(reports_dir)))
     return page, tables

@@ -79,7 +79,7 @@ from bench.scenarios.references import resolve_case
 from bench.scenarios.settings import DEFAULT_PLANT, SimSettings, load_scenario, run_duration
 from bench.scenarios.suites import Suite, resolve_model, resolve_suite
 from bench.errors import counted
-from bench.sim.harness import RunResult, simulate_batch, simulate_part
+from bench.sim.harness import STATUSES, RunResult, simulate_batch, simulate_part
 from bench.studies.budget import Budget, RunShape, check_budget, estimate
 
 __all__ = ["DEFAULT_OUT", "DEFAULT_REPORTS", "DEFAULT_SINGLE_OUT", "REPORTS_SUBDIR", "Plan", "apply_options",
@@ -146,7 +146,7 @@ class Plan:
     out: Path = DEFAULT_OUT
     reports_dir: Path = DEFAULT_REPORTS
     warnings: dict[str, list[str]] = field(default_factory=dict)  #: case id -> warnings of its runs
-    plant: Any = None  #: the registered plant (:class:`plants.remus.Plant`)
+    plant: Any = None  #: the registered plant (:class:`bench.plants.remus.Plant`)
     budget: Budget | None = None  #: what the run will hold and compute
     recordings: bool = True
     shapes: list[RunShape] = field(default_factory=list)  #: the size of each run, for :attr:`budget`
@@ -280,8 +280,9 @@ def plan_runs(*, controllers: Any = None, cases: Any = None, disturbances: Any =
     gains_name, gains_map = _load_gains(gains, by_name)
     gains_map |= variant_gains
     if suite_obj is not None:
-        ctrl_classes = given or [registry.controllers.get(n)
-                                 for n in (list(suite_obj.controllers) or registry.controllers.names())]
+        ctrl_classes = given or ([registry.controllers.get(n) for n in suite_obj.controllers] or
+                                 [c for c in map(registry.controllers.get, registry.controllers.names())
+                                  if getattr(c, "every_suite", True)])
         case_names = case_opt or list(suite_obj.cases) or registry.cases.names()
         dist_names = dist_opt or list(suite_obj.disturbances) or registry.disturbances.names()
     else:
@@ -632,7 +633,8 @@ def _summary(results: list[RunResult], wall: float, kept: int = 0) -> tuple[str,
         final = f"{e[-1]:.3g}" if len(e) else "nan"
         lines.append(f"  {r.controller:<15} {r.case:<12} {r.disturbance:<11} {r.status:<9} t_end={r.t_end:6.2f} s  "
                      f"final error={final} m" + (f"  ({r.message})" if r.message else ""))
-    counts = {s: sum(r.status == s for r in results) for s in ("ok", "diverged", "singular", "error")}
+    counts = {s: sum(r.status == s for r in results) for s in STATUSES}  # the envelope's only when they occur
+    counts = {k: v for k, v in counts.items() if v or k in ("ok", "diverged", "singular", "error")}
     line = f"{counted(len(results), 'run')} in {wall:.1f} s: " + ", ".join(f"{v} {k}" for k, v in counts.items())
     if kept:
         line += f" ({counted(kept, 'other run')} kept in the folder)"

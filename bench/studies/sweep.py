@@ -34,7 +34,9 @@ Output (``--out``, default ``build/sweeps/<id>``): one Parquet file per chunk
 (``chunks/<controller>/chunk-NNNNN.parquet``, written atomically, stamped with
 a fingerprint of everything that defines it), assembled into ``runs.parquet``
 (tidy: one row per run, identity, draws and the metrics of
-:func:`bench.analysis.metrics.run_metrics`, computed online by the engine: no traces are
+:func:`bench.analysis.metrics.run_metrics`, computed online by the engine, and the whole-mission
+columns of :mod:`bench.analysis.path`, computed from each run's trace, which is then dropped (runs
+are simulated in sub-batches of at most :data:`TRACE_BATCH` with their traces): no traces are
 kept unless ``--keep-traces N``, which keeps those of replicates ``0 .. N-1``
 under ``traces/``), and ``reports/sweep.md`` (``--reports-dir``): per controller
 x case the median, 95th percentile and worst of each reported metric over the
@@ -64,13 +66,14 @@ import numpy as np
 
 from bench import registry
 from bench.logs.atomic import atomic_path
-from bench.analysis.metrics import METRIC_COLUMNS
+from bench.analysis.metrics import TABLE_METRIC_COLUMNS
+from bench.analysis.path import config_current, mission_metrics
 from bench.errors import FieldProblem, ScenarioError
 from bench.scenarios.disturbances import Disturbance, resolve_disturbance
 from bench.scenarios.references import Case, resolve_case
 from bench.scenarios.settings import SimSettings
 from bench.scenarios.tables import build, check_keys, data_dir, num, read_toml
-from plants.remus import RemusParams
+from bench.plants.remus import RemusParams
 
 __all__ = [
     "Draw",
@@ -78,6 +81,7 @@ __all__ = [
     "Variant",
     "SweepSpec",
     "draw",
+    "executor_for",
     "load_sweep",
     "parse_sweep",
     "resolve_variants",
@@ -91,7 +95,7 @@ __all__ = [
 HYDRODYNAMIC = RemusParams.HYDRODYNAMIC  #: the paper plant's default dispersion (each plant has its own)
 DEFAULT_REPORT_METRICS = ("ss_rms_error", "max_error", "settling_time")
 DEFAULT_OUT = Path("build/sweeps")
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  #: 2: the whole-mission columns of bench.analysis.path (chunks of format 1 are recomputed)
 
 
 # ---------------------------------------------------------------------------
@@ -158,6 +162,7 @@ class InitialDispersion:
 class MetricOptions:
     band: float = num("m", 0.05, "positive", "settling band")
     ss_window: float = num("s", 10.0, "positive", "steady-state window")
+    tube: float = num("m", 1.0, "positive", "tube of the whole-mission columns' acquisition (bench.analysis.path)")
 
 
 @dataclass(frozen=True)
@@ -171,8 +176,8 @@ class ReportOptions:
                           or self.file.startswith(".")):
             raise FieldProblem("file", self.file, "a file name ending in .md (no folders)")
         _names("metrics", self.metrics)
-        if any(m not in METRIC_COLUMNS for m in self.metrics):
-            raise FieldProblem("metrics", list(self.metrics), f"names among: {', '.join(METRIC_COLUMNS)}")
+        if any(m not in TABLE_METRIC_COLUMNS for m in self.metrics):
+            raise FieldProblem("metrics", list(self.metrics), f"names among: {', '.join(TABLE_METRIC_COLUMNS)}")
         object.__setattr__(self, "metrics", tuple(self.metrics))
 
 
@@ -299,7 +304,7 @@ class SweepSpec:
     controllers: tuple[str, ...]
     cases: tuple[Case, ...]
     disturbances: tuple[Disturbance, ...]
-    params: Any  #: the plant's parameter set (:class:`plants.remus.RemusParams` on remus-3dof)
+    params: Any  #: the plant's parameter set (:class:`bench.plants.remus.RemusParams` on remus-3dof)
     replicates: int
     seed: int
     chunk_size: int
@@ -567,8 +572,14 @@ def _controller(name: str, cls=None, variant: Variant | None = None, model=None)
         cache = _LOCAL.controllers = {}
     key = (name, variant, model)
     if key not in cache:
+        if len(cache) >= 64:  # a tuning builds a variant per trial: keep the worker's memory bounded
+            cache.pop(next(iter(cache)))
         cache[key] = (variant or Variant(name, name)).build(cls, model)
     return cache[key]
+
+
+#: The most runs simulated at once with their traces in a chunk (the whole-mission metrics read the trace).
+TRACE_BATCH = 64
 
 
 def run_chunk(job: ChunkJob) -> ChunkResult:
@@ -594,23 +605,30 @@ def run_chunk(job: ChunkJob) -> ChunkResult:
     traced_idx = [k for k, (_, _, rep) in enumerate(job.cells) if rep < job.keep_traces]
     rest_idx = [k for k in range(len(job.cells)) if k not in set(traced_idx)]
     results: list[Any] = [None] * len(job.cells)
-    for idx, keep in ((rest_idx, False), (traced_idx, True)):
+    # the whole-mission columns (bench.analysis.path) are computed from each run's trace: the runs not kept are
+    # simulated in sub-batches of at most TRACE_BATCH (bounded memory) and their traces dropped after
+    groups = [(rest_idx[i:i + TRACE_BATCH], False) for i in range(0, len(rest_idx), TRACE_BATCH)]
+    for idx, keep in (*groups, (traced_idx, True)):
         if not idx:
             continue
         # each replicate meets its own noise and varying current (keyed by seed, case, disturbance, replicate),
         # the same for every law: common random numbers (without noise or a varying current nothing is drawn)
         noise = [job.cells[k][2] for k in idx]
         out = simulate_batch(ctrl, [cases[k] for k in idx], [dists[k] for k in idx], [params[k] for k in idx],
-                             spec.simulation, X0[:, idx], keep_trace=keep, plant=plant, noise_replicates=noise,
+                             spec.simulation, X0[:, idx], keep_trace=True, plant=plant, noise_replicates=noise,
                              **options)
         for k, r in zip(idx, out):
+            r.metrics |= mission_metrics(r.trace, r.config["settings"]["duration"],
+                                         spec.metrics.tube, config_current(r.config))
+            if not keep:
+                r.trace = {}
             results[k] = r
     rows = []
     for (ci, di, rep), r, dr in zip(job.cells, results, draws):
         row = {"sweep": spec.id, "controller": job.controller, "case": spec.cases[ci].id,
                "disturbance": spec.disturbances[di].id, "replicate": rep, "status": r.status,
                "message": r.message, "t_end": r.t_end}
-        row |= {k: r.metrics[k] for k in METRIC_COLUMNS}
+        row |= {k: r.metrics[k] for k in TABLE_METRIC_COLUMNS}
         row |= dr.columns()
         rows.append(row)
     return ChunkResult(job.controller, job.index, rows, [results[k] for k in traced_idx],
@@ -675,6 +693,7 @@ def check_sweep_budget(spec: SweepSpec, workers: int | None = None, keep_traces:
     in_flight = min(runs, 2 * (workers or os.cpu_count() or 1) * spec.chunk_size)
     kept = min(in_flight, len(spec.cases) * len(spec.disturbances) * min(keep_traces, spec.replicates)
                * len(spec.controllers))
+    kept = min(in_flight, kept + (workers or os.cpu_count() or 1) * TRACE_BATCH)  # each worker's traced sub-batch
     shape = RunShape(spec.duration, s.dt, s.control_period, s.rate, signals, not s.noise.is_zero, keep_trace=True)
     bare = RunShape(spec.duration, s.dt, s.control_period, s.rate, signals, not s.noise.is_zero, keep_trace=False)
     b = estimate([shape] * kept + [bare] * (in_flight - kept))
@@ -704,15 +723,43 @@ def plan_jobs(spec: SweepSpec, keep_traces: int = 0, engine: str = "auto") -> li
             for ctrl in spec.controllers for k, chunk in enumerate(chunks)]
 
 
+def executor_for(executor: str = "local", scheduler: str | None = None, workers: int | None = None,
+                 keep: bool = False):
+    """The executor a sweep's chunks run on (``local`` processes or ``dask``); ``keep``: its processes (or its
+    client) stay up across calls of ``run(jobs)`` until ``close()`` (a tuning's batches of trials)."""
+    if executor == "local":
+        return _LocalExecutor(workers or os.cpu_count() or 1, keep)
+    if executor == "dask":
+        return _DaskExecutor(scheduler, keep)
+    raise ValueError(f"executor: found {executor!r}, expected local or dask")
+
+
 class _LocalExecutor:
     """Chunks on ``workers`` processes (spawned: safe with numba's threads); in-process for one.
 
     At most ``2 * workers`` chunks are in flight, so the client's memory does not
     grow with the number of chunks (a finished chunk is written and dropped).
+    ``keep``: the processes stay up across :meth:`run` calls until :meth:`close`.
     """
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, keep: bool = False):
         self.workers = workers
+        self.keep = keep
+        self._pool = None
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def pool(self):
+        """A pool of ``workers`` spawned processes whose warnings print as one line (as the ``bench`` command's)."""
+        import concurrent.futures as cf
+
+        from bench.errors import one_line_warnings
+        from bench.logs.atomic import spawn_context
+
+        return cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=spawn_context(), initializer=one_line_warnings)
 
     def run(self, jobs):
         if self.workers <= 1:
@@ -721,10 +768,9 @@ class _LocalExecutor:
             return
         import concurrent.futures as cf
 
-        from bench.logs.atomic import spawn_context
-
         # Ctrl-C does not reach the workers (sent to the whole process group): the client stops them, no traceback
-        pool = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=spawn_context())
+        pool = self._pool or self.pool()
+        self._pool = pool if self.keep else None
         todo = iter(jobs)
         pending: set = set()
         try:
@@ -741,17 +787,21 @@ class _LocalExecutor:
         except BaseException:  # an interrupt: the running chunks are not waited for (the finished ones are kept)
             for proc in list((getattr(pool, "_processes", None) or {}).values()):
                 proc.terminate()
+            self._pool = None
+            pool.shutdown(wait=True, cancel_futures=True)
             raise
         finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+            if self._pool is None:
+                pool.shutdown(wait=True, cancel_futures=True)
 
 
 class _DaskExecutor:
     """Chunks on an existing dask.distributed cluster, a bounded number in flight."""
 
-    def __init__(self, address: str):
+    def __init__(self, address: str, keep: bool = False):
         from distributed import Client
 
+        self.keep = keep
         try:
             self.client = Client(address, set_as_default=False, timeout="20s")
         except (OSError, TimeoutError, ValueError) as exc:
@@ -777,7 +827,11 @@ class _DaskExecutor:
                         queue.add(self.client.submit(run_chunk, nxt, pure=False))
                     yield result
         finally:
-            self.client.close()
+            if not self.keep:
+                self.client.close()
+
+    def close(self) -> None:
+        self.client.close()
 
 
 def run_sweep(spec: SweepSpec, out: Path, *, executor: str = "local", scheduler: str | None = None,
@@ -799,13 +853,8 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor: str = "local", scheduler:
     total = len(spec.controllers) * spec.runs_per_controller()
     if done_runs:
         log(f"resuming: {done_runs} of {total} runs already in {out / 'chunks'}")
-    if executor == "local":
-        workers = workers or os.cpu_count() or 1
-        ex = _LocalExecutor(min(workers, max(1, len(todo))))
-    elif executor == "dask":
-        ex = _DaskExecutor(scheduler)
-    else:  # pragma: no cover - argparse restricts it
-        raise ValueError(f"executor: found {executor!r}, expected local or dask")
+    workers = workers or os.cpu_count() or 1
+    ex = executor_for(executor, scheduler, min(workers, max(1, len(todo))))
     t0 = time.perf_counter()
     bar = tqdm(total=total, initial=done_runs, unit="run", desc=f"sweep {spec.id}", file=sys.stderr,
                disable=not (progress and sys.stderr.isatty()), smoothing=0.1, dynamic_ncols=True)  # a terminal only

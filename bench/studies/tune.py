@@ -1,7 +1,11 @@
-"""``bench tune``: a controller's gains by minimising a cost, as the paper's Remark 1 suggests.
+"""``bench tune --case``: a controller's gains by minimising a cost, as the paper's Remark 1 suggests.
+
+(The suite mode, ``bench tune --suite S --controller L --budget N``, the leaderboard's equal-budget tuning on
+its tuning draws, is :mod:`bench.studies.tune_suite`; both share the search space and the gains files.
+``docs/tuning.md``.)
 
     bench tune --controller smc --case offset-line [--disturbance NAME ...] [--held-out NAME ...]
-               [--param NAME[=LO:HI] ...] [--method powell|nelder-mead] [--max-evals N]
+               [--param NAME[=LO:HI] ...] [--method powell|nelder-mead|tpe] [--max-evals N]
                [--duration S] [--weight-u W] [--weight-r W] [--suite NAME|FILE] [--out FILE]
 
 Cost
@@ -26,15 +30,17 @@ Search
 ------
 ``scipy.optimize.minimize`` with a derivative-free method with bounds (Powell
 by default, or Nelder-Mead), from the controller's default gains (or
-``--start FILE``). Each tuned gain ``g`` with a positive lower bound is searched
-as ``log g`` (gains are scale parameters; default bounds ``[g0/10, 10 g0]``), a
-gain whose lower bound is 0 linearly. The default tuned set is every gain whose
-default is positive except ``l_x, l_y`` (Remark 1: chosen from the vehicle's
-velocity limits, not tuned), ``gamma`` and ``b_min`` (numerical choices, not
-gains); ``--param k_x --param k_y`` tunes only Remark 1's position gains. At
-most ``--max-evals`` evaluations of ``J`` (a hard cap), deterministic: noise,
-when a suite has it, is seeded per (seed, case, disturbance), never by the
-gains, so two evaluations differ only by the gains.
+``--start FILE``), or ``--method tpe``: the suite mode's Optuna sampler
+(:mod:`bench.studies.tune_suite`, seeded by ``--seed``, default 0), from the
+same start as its trial 0. The search space is the suite mode's: the law's
+declared tunable gains (:attr:`bench.control.Controller.tunable`, bounds and
+scale per gain, their reasons beside each declaration; ``docs/tuning.md``),
+each searched as ``log g`` on a log scale, else linearly; ``--param k_x
+--param k_y`` tunes only Remark 1's position gains (``--param NAME=LO:HI``:
+other bounds, log when ``LO > 0``). At most ``--max-evals`` evaluations of
+``J`` (a hard cap), deterministic: noise, when a suite has it, is seeded per
+(seed, case, disturbance), never by the gains, so two evaluations differ only
+by the gains.
 
 Output
 ------
@@ -50,7 +56,6 @@ is the held-out one.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -65,11 +70,10 @@ from bench import registry
 from bench.errors import InputError
 from bench.scenarios.gains import gain_overrides, load_gains
 
-__all__ = ["PENALTY", "TuneResult", "cost", "run_tune", "tune", "write_gains"]
+__all__ = ["PENALTY", "SuiteTuneResult", "TuneResult", "cost", "run_tune", "tune", "tune_suite_law", "write_gains"]
 
 PENALTY = 1e6  #: cost of a run that did not finish
 DEFAULT_WEIGHTS = (1e-3, 1e-3)  #: (w_u, w_r), m s^2 per N^2 s and per N^2 m^2 s
-UNTUNED = ("l_x", "l_y", "gamma", "b_min")  #: never in the default tuned set (see the module docstring)
 DEFAULT_TUNE_ON = ("none", "constant")
 DEFAULT_HELD_OUT = ("sinusoidal", "pulse")
 
@@ -77,34 +81,7 @@ DEFAULT_HELD_OUT = ("sinusoidal", "pulse")
 # ---------------------------------------------------------------------------
 # gains files (written here, read by `bench run --gains`)
 # ---------------------------------------------------------------------------
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        return "nan" if math.isnan(v) else ("inf" if v == math.inf else "-inf" if v == -math.inf else repr(v))
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def write_gains(path: str | Path, controller: str, gains: dict[str, float], tune_info: dict[str, Any],
-                header: str = "") -> Path:
-    """Write a gains file: ``controller``, ``[gains]``, ``[tune]`` (provenance); atomic."""
-    from bench.logs.atomic import atomic_write_text
-
-    lines = [f"# {line}".rstrip() for line in header.splitlines()]
-    lines += [f"controller = {_toml_value(controller)}", "", "[gains]"]
-    lines += [f"{k} = {_toml_value(v)}" for k, v in gains.items()]
-    lines += ["", "[tune]"]
-    lines += [f"{k} = {_toml_value(v)}" for k, v in tune_info.items()]
-    path = Path(path)
-    atomic_write_text(path, "\n".join(lines) + "\n")
-    return path
+# written by :func:`bench.studies.tune_suite.write_gains` (one writer for both modes)
 
 
 # ---------------------------------------------------------------------------
@@ -143,10 +120,11 @@ class Param:
     lo: float
     hi: float
     x0: float
+    scale_log: bool | None = None  #: searched as log g; None: when lo > 0
 
     @property
     def log(self) -> bool:
-        return self.lo > 0
+        return self.lo > 0 if self.scale_log is None else bool(self.scale_log and self.lo > 0)
 
     def to_x(self, g: float) -> float:
         return math.log(g) if self.log else g
@@ -190,7 +168,7 @@ class TuneResult:
 
 def tune(cls, cells, held_out, params, settings, model=None, start: dict[str, float] | None = None,
          params_to_tune: list[Param] | None = None, method: str = "powell", max_evals: int = 200,
-         weights: tuple[float, float] = DEFAULT_WEIGHTS, log=None, plant=None) -> TuneResult:
+         weights: tuple[float, float] = DEFAULT_WEIGHTS, log=None, plant=None, seed: int = 0) -> TuneResult:
     """Minimise :func:`cost` of controller class ``cls`` over the gains in ``params_to_tune`` (runs on ``plant``)."""
     from scipy.optimize import minimize
 
@@ -233,8 +211,11 @@ def tune(cls, cells, held_out, params, settings, model=None, start: dict[str, fl
         {"maxfev": max_evals, "xatol": 1e-3, "fatol": 1e-6}
     message = ""
     try:
-        res = minimize(objective, x0, method=methods[method], bounds=[p.bounds for p in plist], options=options)
-        message = str(res.message)
+        if method == "tpe":
+            message = _tpe(objective, plist, max_evals, seed)
+        else:
+            res = minimize(objective, x0, method=methods[method], bounds=[p.bounds for p in plist], options=options)
+            message = str(res.message)
     except _Budget:
         message = f"stopped at the evaluation cap ({max_evals})"
     g_best = gains_of(best["x"]) if best["x"] is not None and best["J"] < cost_before else dict(base)
@@ -247,9 +228,31 @@ def tune(cls, cells, held_out, params, settings, model=None, start: dict[str, fl
                       rows_before, rows_after, held_before, held_after, time.perf_counter() - t0, message)
 
 
+def _tpe(objective, plist: list[Param], max_evals: int, seed: int) -> str:
+    """The suite mode's sampler (:data:`bench.studies.tune_suite.SAMPLER`), in memory, one trial at a time from
+    the start gains (trial 0); the objective takes the search coordinates (log g or g)."""
+    import optuna
+
+    from bench.studies.tune_suite import N_STARTUP
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=seed, multivariate=True,
+                                                                   n_startup_trials=N_STARTUP, constant_liar=True))
+    dists = {p.name: optuna.distributions.FloatDistribution(p.lo, p.hi, log=p.log) for p in plist}
+    study.enqueue_trial({p.name: p.x0 for p in plist})
+    for _ in range(max_evals):
+        t = study.ask(fixed_distributions=dists)
+        study.tell(t, objective([p.to_x(t.params[p.name]) for p in plist]))
+    return f"TPE, {max_evals} trials (seed {seed})"
+
+
 def default_params(cls, base: dict[str, float]) -> list[Param]:
-    """Every gain with a positive default except :data:`UNTUNED`, bounds ``[g0/10, 10 g0]``."""
-    return [Param(k, v / 10.0, v * 10.0, v) for k, v in base.items() if k not in UNTUNED and v > 0]
+    """The law's declared tunable gains (:func:`bench.control.tunable_gains`: bounds, scale), each started at
+    ``base`` (clamped into its bounds); the search of both modes of ``bench tune``."""
+    from bench.control import tunable_gains
+
+    return [Param(k, float(t.low), float(t.high), min(max(float(base[k]), t.low), t.high), t.log)
+            for k, t in tunable_gains(cls).items() if k in base]
 
 
 def _parse_param(text: str, base: dict[str, float], cls) -> Param:
@@ -374,7 +377,8 @@ def run_tune(args: argparse.Namespace) -> int:
             f"at most {args.max_evals} evaluations")
     weights = (args.weight_u, args.weight_r)
     res = tune(cls, cells, held_cells, params, settings, model=model, start=start, params_to_tune=plist, plant=plant,
-               method=args.method, max_evals=args.max_evals, weights=weights, log=log)
+               method=args.method, max_evals=args.max_evals, weights=weights, log=log,
+               seed=0 if getattr(args, "seed", None) is None else args.seed)
     duration = settings.duration if settings.duration is not None else cases[0].duration
     info = {
         "cost": "J = mean_i (ITAE_i + w_u effort_u_i + w_r effort_r_i); 1e6 for a run that did not finish",
@@ -408,3 +412,7 @@ def run_tune(args: argparse.Namespace) -> int:
           f"held out: {res.held_cost_before:.6g} -> {res.held_cost_after:.6g}")
     print(f"gains in {out}, table in {md}")
     return 0
+
+
+# the suite mode (`bench tune --suite S --controller L --budget N`): Optuna on the leaderboard's tuning draws
+from bench.studies.tune_suite import SuiteTuneResult, tune_suite_law, write_gains  # noqa: E402
