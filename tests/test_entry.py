@@ -4,33 +4,14 @@ stated intervals (bench.studies.entry, docs/entries.md)."""
 from __future__ import annotations
 
 import json
-from importlib import metadata
 
 import numpy as np
 import pytest
 
-from bench import registry
 from bench.cli import main
 from bench.errors import InputError
 from bench.studies.entry import pack_entry, verify_entry
-from bench.controllers.policy import PolicyController, file_sha256, save_npz
-
-
-# `policy` is registered for this module's tests only, until pyproject declares its entry point (then it always
-# is): the law's decorator registers it on import, and the other modules' tests of "every registered law" must
-# not meet it because this module was collected first.
-_DECLARED = any(ep.name == "policy" for ep in metadata.entry_points(group="auv_bench.controllers"))
-if not _DECLARED:
-    registry.controllers.unregister("policy")
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _policy_registered():
-    if not _DECLARED:
-        registry.controllers.register("policy", PolicyController, replace=True)
-    yield
-    if not _DECLARED:
-        registry.controllers.unregister("policy")
+from bench.controllers.policy import file_sha256, save_npz
 
 
 @pytest.fixture(scope="module")

@@ -3,8 +3,6 @@ vectorised env, the throughput function and the cross-entropy trainer (docs/gym.
 
 from __future__ import annotations
 
-from importlib import metadata
-
 import numpy as np
 import pytest
 
@@ -15,25 +13,8 @@ import bench.gym  # noqa: E402,F401  (registers auv_bench/Track-v0)
 from bench.errors import InputError  # noqa: E402
 from bench.gym.env import TrackEnv, make_setup  # noqa: E402
 from bench.gym.vector import TrackVectorEnv, throughput  # noqa: E402
-from bench import registry  # noqa: E402
-from bench.controllers.policy import PolicyController, load_policy, save_npz  # noqa: E402
+from bench.controllers.policy import load_policy, save_npz  # noqa: E402
 
-
-# `policy` is registered for this module's tests only, until pyproject declares its entry point (then it always
-# is): the law's decorator registers it on import, and the other modules' tests of "every registered law" must
-# not meet it because this module was collected first.
-_DECLARED = any(ep.name == "policy" for ep in metadata.entry_points(group="auv_bench.controllers"))
-if not _DECLARED:
-    registry.controllers.unregister("policy")
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _policy_registered():
-    if not _DECLARED:
-        registry.controllers.register("policy", PolicyController, replace=True)
-    yield
-    if not _DECLARED:
-        registry.controllers.unregister("policy")
 
 CELL = dict(suite="remus", case="transit", disturbance="current-0.3")
 SCALE_OBS = np.array([5, 5, 1, 1, 1.5, 0.5, 0.2, 1.5, 0.1])

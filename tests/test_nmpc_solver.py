@@ -268,3 +268,14 @@ def test_compiled_ekf_step_is_the_numpy_step():
     np.testing.assert_allclose(a.applied, b.applied, rtol=1e-12, atol=1e-14)
     assert np.hypot(*a.xhat[6:8, 2]) == pytest.approx(0.4)  # the projection acted
     assert (a.xhat[:, 1] == b.xhat[:, 1]).all()  # an element not in idx is left alone
+
+
+def test_whole_number_gains_from_a_file_arrive_as_floats_and_work():
+    # a gains file's numbers reach the law as floats (bench.scenarios.gains.load_gains): the tuned file of the
+    # leaderboard names horizon = 20; the law must take 20.0 as 20 intervals (it failed in reset() before)
+    from bench.controllers.nmpc import NMPCController
+
+    c = NMPCController(horizon=20.0, max_iter=2.0, max_failures=5.0)
+    assert (c.gains.horizon, c.gains.max_iter, c.gains.max_failures) == (20, 2, 5)
+    assert all(isinstance(v, int) for v in (c.gains.horizon, c.gains.max_iter, c.gains.max_failures))
+    c.reset(3)  # the plans are shaped (batch, N, 2)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from importlib import metadata
 
 import numpy as np
 import pytest
@@ -15,23 +14,6 @@ from bench.errors import InputError
 from bench.scenarios.references import reference_columns
 from bench.controllers.policy import (PolicyController, file_sha256, load_policy, mlp_to_onnx, observation_names,
                                 observe, save_npz)
-
-
-# `policy` is registered for this module's tests only, until pyproject declares its entry point (then it always
-# is): the law's decorator registers it on import, and the other modules' tests of "every registered law" must
-# not meet it because this module was collected first.
-_DECLARED = any(ep.name == "policy" for ep in metadata.entry_points(group="auv_bench.controllers"))
-if not _DECLARED:
-    registry.controllers.unregister("policy")
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _policy_registered():
-    if not _DECLARED:
-        registry.controllers.register("policy", PolicyController, replace=True)
-    yield
-    if not _DECLARED:
-        registry.controllers.unregister("policy")
 
 
 CELL = dict(suite="remus", duration=3.0)

@@ -43,7 +43,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("bench.cli.sweep", "seeded Monte Carlo sweep described by a TOML file"),
     "perf": ("bench.cli.perf", "measure the engine's speed against a plain solve_ivp loop"),
     "tune": ("bench.cli.tune", "tune a controller's gains by minimising a cost"),
-    "leaderboard": ("bench.cli.leaderboard", "rank every law per suite and case from a seeded sweep, with 95% intervals"),
+    "leaderboard": ("bench.cli.leaderboard", "rank every law per suite in rank groups (paired, stratified 95% intervals), at defaults and tuned"),
     "manoeuvre": ("bench.cli.manoeuvre", "turning circle, zig-zag or pull-out of a plant (figures, a plot)"),
     "entry": ("bench.cli.entry", "pack an entry anyone can re-run (law, gains, policy, protocol, scores), or "
               "verify one (entry verify FOLDER)"),

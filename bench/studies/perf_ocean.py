@@ -25,4 +25,5 @@ def rows(repeat: int, quick: bool, log) -> list[Row]:
         "; stopped early: " + ", ".join(f"{v} {k}" for k, v in sorted(stopped.items())) if stopped else "")
     log(f"  ocean row: {r['steps_per_s'] / 1e6:.2f} M run-steps/s wall, {r['cpu_steps_per_s'] / 1e6:.2f} M per "
         "CPU-second")
-    return [Row(r["label"], r["wall"] * scale, r["runs"], note=note.lstrip("; "), cpu=r["cpu"] * scale)]
+    return [Row(r["label"], r["wall"] * scale, r["runs"], note=note.lstrip("; "), cpu=r["cpu"] * scale,
+                others=float("nan"))]  # the other load is not metered here
