@@ -464,13 +464,13 @@ def test_pyproject_lists_every_package_and_ships_the_data():
     listed = conf["packages"]
     assert [p for p in listed if not p.startswith("auv_bench_data")] == sorted(found)
     assert (ROOT / "auv_bench_data").is_symlink() and (ROOT / "auv_bench_data").resolve() == (ROOT / "datasets")
-    shipped = {f"auv_bench_data.{d.name}" for d in (ROOT / "datasets").iterdir() if d.is_dir() and
-               list(d.glob("*.toml"))}
-    assert shipped <= set(listed) and all(conf["package-data"][p][0] == "*.toml" for p in shipped)
-    # a data folder with subfolders of TOML files ships them too (datasets/gains/<suite>/<law>.toml: bench tune)
-    nested = {f"auv_bench_data.{d.parent.name}" for d in (ROOT / "datasets").glob("*/*") if d.is_dir()
-              and list(d.glob("*.toml"))}
-    assert all("*/*.toml" in conf["package-data"][p] for p in nested), nested
+    # every data folder holding TOML files is a listed package with its TOML files, the subfolders too
+    # (datasets/gains/<suite>/<law>.toml: bench tune --suite; setuptools warns of an unlisted one on install)
+    shipped = {"auv_bench_data." + ".".join(d.relative_to(ROOT / "datasets").parts)
+               for d in [*(ROOT / "datasets").glob("*"), *(ROOT / "datasets").glob("*/*")]
+               if d.is_dir() and list(d.glob("*.toml"))}
+    assert shipped <= set(listed), shipped - set(listed)
+    assert all(conf["package-data"][p] == ["*.toml"] for p in shipped)
     assert "hypothesis" in " ".join(tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
                                     ["optional-dependencies"]["test"])
     assert "wheel-check" in (ROOT / "Makefile").read_text() and (ROOT / ".ci/run").read_text().strip().endswith(
