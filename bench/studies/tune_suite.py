@@ -393,18 +393,15 @@ def tune_suite_law(suite: str, controller: str, budget: int, *, leaderboard: Any
 
 def _subset(spec, cases, disturbances, duration):
     """The spec on a subset of its cases and disturbances (ids), and a shorter run (s)."""
-    if cases:
-        unknown = [c for c in cases if c not in [x.id for x in spec.cases]]
+    for option, field, wanted in (("case", "cases", cases), ("disturbance", "disturbances", disturbances)):
+        if not wanted:
+            continue
+        have = getattr(spec, field)
+        unknown = [w for w in wanted if w not in [x.id for x in have]]
         if unknown:
-            raise InputError(f"option '--case': found {unknown[0]!r}, expected one of the suite's cases: "
-                             f"{', '.join(c.id for c in spec.cases)}")
-        spec = replace(spec, cases=tuple(c for c in spec.cases if c.id in cases))
-    if disturbances:
-        unknown = [d for d in disturbances if d not in [x.id for x in spec.disturbances]]
-        if unknown:
-            raise InputError(f"option '--disturbance': found {unknown[0]!r}, expected one of the suite's "
-                             f"disturbances: {', '.join(d.id for d in spec.disturbances)}")
-        spec = replace(spec, disturbances=tuple(d for d in spec.disturbances if d.id in disturbances))
+            raise InputError(f"option '--{option}': found {unknown[0]!r}, expected one of the suite's {field}: "
+                             f"{', '.join(x.id for x in have)}")
+        spec = replace(spec, **{field: tuple(x for x in have if x.id in wanted)})
     if duration is not None:
         if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
             raise InputError(f"option '--duration': found {duration!r}, expected a positive number (s)")
