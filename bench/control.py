@@ -27,8 +27,8 @@ import numpy as np
 from bench.plants.remus import PAPER, RemusParams
 
 __all__ = ["ControlOutput", "Controller", "INFORMATION_FIELDS", "Information", "KnownCurrent", "RunContext",
-           "Tunable", "cache_dir", "check_controller", "check_tunable", "kernel_arity", "tunable_gains",
-           "validate_gains"]
+           "Tunable", "cache_dir", "check_controller", "check_tunable", "int_gain_fields", "kernel_arity",
+           "tunable_gains", "validate_gains", "whole_number_gains"]
 
 
 def cache_dir() -> Path:
@@ -59,6 +59,41 @@ def validate_gains(gains: Any, positive: bool = False) -> None:
         ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
         if not ok or value < 0 or (positive and value == 0):
             raise ValueError(f"gain '{f.name}': found {value!r}, expected {expected}")
+
+
+def int_gain_fields(G: type) -> tuple[str, ...]:
+    """The fields of the gains dataclass ``G`` annotated ``int`` (a count: NMPC's ``horizon``), in field order.
+
+    Annotations are read as :func:`typing.get_type_hints` resolves them; a module
+    with ``from __future__ import annotations`` leaves them as text, so the text
+    ``"int"`` counts too when they cannot be resolved. ``bool`` and ``int | None`` are not ``int``.
+    """
+    import typing
+
+    try:
+        hints = typing.get_type_hints(G)
+    except Exception:  # noqa: BLE001 - an annotation that does not resolve: read the text
+        hints = {}
+    return tuple(f.name for f in fields(G) if hints.get(f.name, f.type) in (int, "int"))
+
+
+def whole_number_gains(G: type, values: Mapping[str, Any]) -> dict[str, Any]:
+    """``values`` (gain name -> value) for the gains dataclass ``G``, each whole float of an ``int`` field an int.
+
+    A gains file's numbers arrive as floats (TOML's ``20`` and ``20.0`` alike,
+    :func:`bench.scenarios.gains.load_gains`), so a count such as ``horizon = 20``
+    reaches the law as 20 intervals, not 20.0. A float that is not whole (or not
+    finite) for an ``int`` field raises ``ValueError``, one line naming the gain,
+    the value and "a whole number"; other values are left to the law's own checks.
+    """
+    out = dict(values)
+    for name in int_gain_fields(G):
+        v = out.get(name)
+        if isinstance(v, float):  # numpy's float64 too; bool and int are left as they are
+            if not (math.isfinite(v) and v.is_integer()):
+                raise ValueError(f"gain '{name}': found {v!r}, expected a whole number")
+            out[name] = int(v)
+    return out
 
 
 @dataclass(frozen=True)
@@ -300,7 +335,11 @@ class Controller:
         self.model = model
         if self.Gains is not None:
             base = gains if gains is not None else self.Gains()
-            self.gains = self.Gains(**{**asdict(base), **overrides}) if overrides else base
+            whole = int_gain_fields(self.Gains)  # a whole float given to an int field becomes an int
+            if overrides or any(isinstance(getattr(base, name, None), float) for name in whole):
+                self.gains = self.Gains(**whole_number_gains(self.Gains, {**asdict(base), **overrides}))
+            else:
+                self.gains = base
         else:
             self.gains = gains
 

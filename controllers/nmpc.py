@@ -151,11 +151,10 @@ class NMPCGains:
 
     def __post_init__(self) -> None:
         validate_gains(self)
-        for name in ("horizon", "max_iter", "max_failures"):
+        for name in ("horizon", "max_iter", "max_failures"):  # a file's 20.0 arrives as 20: whole_number_gains
             v = getattr(self, name)
             if v != int(v) or v < 1:
                 raise ValueError(f"gain '{name}': found {v!r}, expected a positive whole number")
-            object.__setattr__(self, name, int(v))  # a gains file's numbers arrive as floats: 20.0 is 20 shooting intervals
         for name in ("interval", "sample_period", "meas_pos", "meas_psi", "meas_vel", "meas_r", "trim_ratio_max"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"gain '{name}': found {getattr(self, name)!r}, expected a finite positive number")

@@ -410,11 +410,30 @@ class PropellerParams:
     n_max: float = 1525.0 / 60.0  #: rev/s, the shaft speed of the top speed (Fossen, MSS remus100.m: 1525 rpm)
     top_speed: float = 2.5    #: m/s, REMUS 100 top speed (Fossen, MSS remus100.m; OCEAN.md)
     name: str = ""
+    #: N s^2: the thrust scale the screw was sized with; ``None``: derived from this hull (:attr:`c_T`). A
+    #: dispersed copy (:meth:`scaled`) keeps its nominal screw: a hull with 10 % more drag is slower, not re-sized.
+    c_T_design: float | None = None
+    #: What a sweep disperses by default: the hull's (:attr:`PresteroParams.HYDRODYNAMIC`); the map's
+    #: coefficients (:data:`MAP_COEFFICIENTS`) only when a sweep names them.
+    HYDRODYNAMIC: ClassVar[tuple[str, ...]] = PresteroParams.HYDRODYNAMIC
 
     @property
     def c_T(self) -> float:
         """Thrust per ``K_T n|n|`` (N s^2): ``-X_uu top_speed^2 / (K_Tmax n_max^2)`` (derived, class docstring)."""
+        if self.c_T_design is not None:
+            return self.c_T_design
         return -self.hull.X_uu * self.top_speed ** 2 / (self.KT_max * self.n_max ** 2)
+
+    def units(self) -> dict[str, str]:
+        """The coefficients a sweep may disperse (name -> unit): the hull's, then the map's."""
+        return PresteroParams.units() | {k: "" for k in MAP_COEFFICIENTS}
+
+    def scaled(self, **factors: float) -> "PropellerParams":
+        """A copy with the named coefficients (:meth:`units`) times the factors; the screw's scale stays."""
+        hull = {k: v for k, v in factors.items() if k not in MAP_COEFFICIENTS}
+        own = {k: getattr(self, k) * v for k, v in factors.items() if k in MAP_COEFFICIENTS}
+        return replace(self, hull=self.hull.scaled(**hull) if hull else self.hull, c_T_design=self.c_T,
+                       name=f"{self.name}*", **own)
 
     @property
     def scale(self) -> float:
@@ -428,8 +447,13 @@ class PropellerParams:
                 self.KQ_0, (self.KQ_max - self.KQ_0) / self.Ja_max)
 
     def as_dict(self) -> dict[str, Any]:
-        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "hull"}
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "hull"
+               and not (f.name == "c_T_design" and self.c_T_design is None)}
         return out | {"hull": self.hull.as_dict()}
+
+
+#: The propeller map's coefficients a sweep may name in ``[plant] coefficients`` (dimensionless).
+MAP_COEFFICIENTS = ("KT_0", "KT_max", "KQ_0", "KQ_max", "astern")
 
 
 #: Names of the propeller's kernel coefficients after the hull's (:meth:`PropellerParams.coefficients`).

@@ -177,3 +177,32 @@ def test_no_module_imports_the_folders_as_top_level_packages():
                      [node.module] if isinstance(node, ast.ImportFrom) and not node.level and node.module else [])
             bare += [f"{module}: {n}" for n in names if n.split(".")[0] in ("controllers", "plants")]
     assert bare == []
+
+
+#: A module a reader takes in at one sitting: the house splits one that grows past ~600 lines along its seams.
+MAX_MODULE_LINES = 650
+#: Modules allowed over the limit for now, module -> its length when listed, each with a comment saying who splits
+#: it; the lead removes an entry once its module is split. Never a silent skip: an entry whose module is under the
+#: limit again, or grew past its listed length, fails. Empty: bench/studies/matrix.py (808 lines when this test was
+#: written) was split by helper D before it landed.
+OVERSIZED: dict[str, int] = {}
+
+
+def _lines(path: Path) -> int:
+    return len(path.read_text().splitlines())
+
+
+def test_no_module_exceeds_the_line_limit():
+    too_long = sorted((_lines(path), module) for module, path in MODULES.items()
+                      if _lines(path) > MAX_MODULE_LINES and module not in OVERSIZED)
+    assert not too_long, f"modules over {MAX_MODULE_LINES} lines (split along their seams): " + ", ".join(
+        f"{m} ({MODULES[m].relative_to(ROOT)}: {n} lines)" for n, m in too_long)
+
+
+def test_the_oversized_allow_list_is_current():
+    stale = [f"{m}: {_lines(MODULES[m])} lines, under the limit again: remove it from OVERSIZED" for m in OVERSIZED
+             if m in MODULES and _lines(MODULES[m]) <= MAX_MODULE_LINES]
+    grown = [f"{m}: grew to {_lines(MODULES[m])} lines (listed at {n}): split it" for m, n in OVERSIZED.items()
+             if m in MODULES and _lines(MODULES[m]) > n]
+    gone = [f"{m}: no such module" for m in OVERSIZED if m not in MODULES]
+    assert not (stale + grown + gone), "; ".join(stale + grown + gone)

@@ -258,13 +258,13 @@ def test_lqr_gain_is_control_lqr_for_the_documented_weights_and_closed_loop_is_h
 
 
 def test_lqr_designs_once_per_distinct_reference_and_logs_them(monkeypatch, tmp_path):
-    import bench.controllers.lqr as lqr_module
+    import bench.controllers.lqr_design as lqr_design  # where cached_design finds design_lqr
 
     monkeypatch.setenv("AUV_BENCH_CACHE", str(tmp_path))  # an empty design cache: every distinct design is made
 
     calls = []
-    real = lqr_module.design_lqr
-    monkeypatch.setattr(lqr_module, "design_lqr", lambda *a, **k: calls.append(a) or real(*a, **k))
+    real = lqr_design.design_lqr
+    monkeypatch.setattr(lqr_design, "design_lqr", lambda *a, **k: calls.append(a) or real(*a, **k))
     ctrl = LQRController()
     with pytest.raises(RuntimeError, match=r"design\(references\) must be called before compute"):
         ctrl.kernel_args()

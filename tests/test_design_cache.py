@@ -81,7 +81,9 @@ plant = registry.plants.get("remus-prestero")
 act = load_actuators("datasets/actuators/remus-prestero.toml")
 c = LQRPlantController()
 c.prepare(RunContext(plant, (plant.params(),), SimSettings(control_period=0.05, actuators=act), 0.05, 0.05))
-c.design(np.stack([registry.cases.get(n).coefficients() for n in ("transit", "loiter")], axis=1))
+from bench.scenarios.references import LineReference
+line = LineReference(y0=5.0, vx=1.5)  # a straight line at cruise speed (the transit's first leg) and the loiter circle
+c.design(np.stack([line.coefficients(), registry.cases.get("loiter").coefficients()], axis=1))
 print(json.dumps({"control": "control" in sys.modules, "args": c.kernel_args().tolist(),
                   "on": c.config()["designed_on"]}))
 """
@@ -99,7 +101,7 @@ def test_lqr_design_on_the_plant_is_cached_too(tmp_path):
     assert cold["on"] == {"plant": "remus-prestero", "params": "sea-tuned"}
     assert cold["control"] is True and warm["control"] is False
     assert warm["args"] == cold["args"]
-    assert len(list((tmp_path / "lqr").glob("*.json"))) == 2  # transit and loiter: one design each
+    assert len(list((tmp_path / "lqr").glob("*.json"))) == 2  # the line and the loiter: one design each
 
 
 def test_plant_design_key_names_the_plant_its_parameters_and_the_actuator_limits():

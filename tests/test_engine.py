@@ -172,10 +172,10 @@ def test_online_metrics_equal_trace_metrics(engine):
 
 def test_compiled_loop_is_cached_on_disk(tmp_path, monkeypatch):
     """The generated loop is written under the cache folder and numba caches it there."""
-    from bench.sim import engine
+    from bench.sim import compiled, engine
 
     monkeypatch.setenv("AUV_BENCH_CACHE", str(tmp_path))
-    monkeypatch.setattr(engine, "_LOOPS", {})
+    monkeypatch.setattr(compiled, "_LOOPS", {})  # the loops are built (and memoised) in bench.sim.compiled
     ctrl = PaperSMC()
     loops = engine.compiled_loop(ctrl, len(ctrl.kernel_args()))
     assert loops["cached"] and loops["path"].startswith(str(tmp_path))

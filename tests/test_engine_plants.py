@@ -336,6 +336,9 @@ def test_run_plan_shares_a_compute_only_batch_with_a_worker_and_the_runs_are_one
     monkeypatch.setattr("os.cpu_count", lambda: 2)
     cases, dists = [LINE, OFFSET, CIRCLE], [NONE, PULSE]
     settings = _realistic_settings(0.6)
+    short = run_plan([SampledComputeOnlySMC], cases, dists, None, settings, progress=False)
+    assert submitted == [], "6 runs of 0.6 s: shorter than OFFLOAD_MIN_SECONDS, no worker"
+    monkeypatch.setenv("AUV_BENCH_WORKERS", "1")  # a worker whatever the batch's length
     shared = run_plan([SampledComputeOnlySMC, PaperSMC], cases, dists, None, settings, progress=False)
     assert submitted == [3], "half of the compute()-only law's 6 runs went to the worker, none of the compiled law's"
     monkeypatch.setenv("AUV_BENCH_WORKERS", "0")
@@ -345,6 +348,8 @@ def test_run_plan_shares_a_compute_only_batch_with_a_worker_and_the_runs_are_one
         [(r.controller, r.case, r.disturbance) for r in alone] == \
         [(law.name, c.id, d.id) for law in (SampledComputeOnlySMC, PaperSMC) for c in cases for d in dists]
     for a, b in zip(shared, alone):
+        assert_same_run(a, b)
+    for a, b in zip(short, alone):
         assert_same_run(a, b)
 
 
@@ -356,6 +361,7 @@ def test_run_plan_runs_a_law_the_worker_cannot_take_here(monkeypatch):
         name = "smc-local"
 
     monkeypatch.setattr("os.cpu_count", lambda: 2)
+    monkeypatch.setenv("AUV_BENCH_WORKERS", "1")  # a worker whatever the batch's length
     settings = _realistic_settings(0.3)
     shared = run_plan([Local], [LINE, CIRCLE], [NONE], None, settings, progress=False)
     monkeypatch.setenv("AUV_BENCH_WORKERS", "0")
@@ -394,7 +400,7 @@ def test_a_script_without_a_main_guard_is_not_run_again_by_the_worker(tmp_path, 
     script.write_text(_SCRIPT + ('\nif __name__ == "__main__":\n    go()\n' if guarded else "\ngo()\n"))
     here = Path(__file__).resolve()
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(here.parents[1]), str(here.parent)]))
-    env.pop("AUV_BENCH_WORKERS", None)
+    env["AUV_BENCH_WORKERS"] = "1"  # a worker whatever the batch's length (0.2 s runs: none by default)
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env, timeout=300,
                          cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]

@@ -13,10 +13,16 @@ import bench.gym  # noqa: E402,F401  (registers auv_bench/Track-v0)
 from bench.errors import InputError  # noqa: E402
 from bench.gym.env import TrackEnv, make_setup  # noqa: E402
 from bench.gym.vector import TrackVectorEnv, throughput  # noqa: E402
+from bench.scenarios.references import Case, LineReference  # noqa: E402
 from bench.controllers.policy import load_policy, save_npz  # noqa: E402
 
 
 CELL = dict(suite="remus", case="transit", disturbance="current-0.3")
+#: A straight line north at cruise speed, 5 m to starboard of the start, 80 s (the transit before it had a turn):
+#: going full astern, the vehicle falls 100 m behind it (``diverged``) well before the end.
+STRAIGHT = Case(id="straight", duration=80.0, initial_state=(0.0, 0.0, 0.0, 1.5, 0.0, 0.0),
+                reference=LineReference(y0=5.0, vx=1.5))
+LINE_CELL = dict(CELL, case=STRAIGHT)
 SCALE_OBS = np.array([5, 5, 1, 1, 1.5, 0.5, 0.2, 1.5, 0.1])
 
 
@@ -80,7 +86,7 @@ def test_episode_length_reward_and_truncation():
 
 
 def test_a_run_that_diverges_terminates_with_the_penalty():
-    env = TrackEnv(error_cap=10.0, **CELL)  # full astern: the line runs away at 1.5 m/s
+    env = TrackEnv(error_cap=10.0, **LINE_CELL)  # full astern: the line runs away at 1.5 m/s
     _, rewards, term, trunc, info = _episode(env, lambda o: np.array([-1.0, 0.0]))
     res = info["result"]
     assert term and not trunc and res.status == "diverged" and info["status"] == "diverged"
@@ -124,7 +130,7 @@ def test_vector_env_is_the_scalar_env_in_one_batch(tmp_path):
 
 
 def test_vector_env_an_element_that_stops_early():
-    venv = TrackVectorEnv(2, **CELL)
+    venv = TrackVectorEnv(2, **LINE_CELL)
     obs, _ = venv.reset(seed=0)
     flags, steps = [], 0
     while True:  # element 0 goes astern (diverges), element 1 holds the line's heading

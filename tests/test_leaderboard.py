@@ -67,6 +67,20 @@ def test_runs_beyond_a_limit_are_counted_and_effort_says_commanded():
     assert t.effort == "commanded" and p.loc["a", "beyond"] == 3 and p.loc["b", "beyond"] == 0
 
 
+def test_effort_is_the_applied_rms_where_the_runs_carry_it():
+    """Runs with the whole-mission metrics' applied RMS (N, N m) report it as is, "applied", even with limited
+    actuators; the commanded integrals (300 N^2 s over 30 s: sqrt(10) N) are not used then."""
+    from bench.studies.leaderboard_tables import suite_tables
+
+    rows = _runs("a", [0.01] * 8)
+    for r in rows:
+        r["rms_tau_u_applied"], r["rms_tau_r_applied"] = 2.5, 0.25
+    t = suite_tables(pd.DataFrame(rows), bootstrap=200, ideal=False)
+    p = t.pooled.set_index("controller")
+    assert t.effort == "applied"
+    assert p.loc["a", "rms_tau_u"] == pytest.approx(2.5) and p.loc["a", "rms_tau_r"] == pytest.approx(0.25)
+
+
 def test_the_tube_line_sees_an_order_that_changes():
     """a: 0.32 m on every draw; b: 0.1 m on half, 0.7 m on the other half. At 1 and 2 m b scores 0.4 m (a
     first); at 0.5 m b's bad runs leave the tube and score 0.5 m: b 0.3 m, first."""
@@ -245,7 +259,8 @@ def test_variants_and_tuned_entries_keep_their_own_files_on_a_suite_with_gains(t
 def test_bench_leaderboard_tune_calls_the_suite_tuning_per_law_then_ranks_the_tuned_entries(tmp_path, monkeypatch,
                                                                                             capsys):
     """--tune N: one tune_suite_law call per law and suite without a tuned file of >= N trials (a stand-in
-    writing a gains file here), then law@tuned ranked beside law; a rerun keeps the files."""
+    writing a gains file here), then law@tuned ranked beside law; a rerun keeps the files. The policy (a
+    --controller entry with nothing to tune) is not tuned and ranked at its gains file."""
     import bench.studies.tune_suite as ts
 
     calls = []
@@ -267,6 +282,11 @@ def test_bench_leaderboard_tune_calls_the_suite_tuning_per_law_then_ranks_the_tu
     assert "`smc@tuned`" in page and "`backstepping@tuned`" in page and "same budget (4 trials)" in page
     calls.clear()
     assert main(args) == 0 and calls == []  # budgets already met
+    # --tune with a --controller entry tunes that entry alone: the policy has nothing to tune, ranked as given
+    assert main(args[:-3] + ["--controller", "policy", "--gains", "examples/policy/transit.toml", "--tune", "4"]) == 0
+    assert calls == [] and "tune paper policy: nothing to tune" in capsys.readouterr().err
+    page = (tmp_path / "r" / "leaderboard.md").read_text()
+    assert "| `policy` |" in page and "policy@tuned" not in page and "`backstepping@tuned`" in page
     capsys.readouterr()
     assert main(args[:-3] + ["--tune", "0"]) == 2
     assert "option '--tune': found 0, expected a positive integer" in capsys.readouterr().err

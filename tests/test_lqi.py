@@ -14,6 +14,7 @@ from bench.control import RunContext
 from bench.scenarios import SimSettings
 from bench.scenarios.gains import load_gains
 from bench.scenarios.operation import load_actuators
+from bench.scenarios.references import Case, LineReference
 from bench.sim.harness import simulate_batch
 from bench.controllers.lqi import LQIController, LQIGains, design_lqi, lqi_law
 from bench.controllers.lqr import LQRController, LQRPlantController, error_dynamics, error_system, find_trim
@@ -22,12 +23,16 @@ from bench.plants.remus import PAPER, PARAMETER_SETS
 IDENTIFIED = PARAMETER_SETS["prestero-identified"]
 #: REMUS-scale gains: the file the suite remus is to name for lqi.
 REMUS_GAINS = LQIGains(**load_gains("datasets/gains/lqi-remus.toml")[1])
-#: (case, model, gains): the paper's line and circle, the REMUS transit on the suite remus's design model.
-DESIGNS = [("line", PAPER, LQIGains()), ("circle", PAPER, LQIGains()), ("transit", IDENTIFIED, REMUS_GAINS)]
+#: A straight REMUS leg: north at cruise speed (1.5 m/s), 5 m to starboard of the start (the first leg of the
+#: mission transit, which then turns: a line has one design, the mission a schedule).
+REMUS_LINE = Case(id="remus-line", duration=80.0, initial_state=(0.0, 0.0, 0.0, 1.5, 0.0, 0.0),
+                  reference=LineReference(y0=5.0, vx=1.5))
+#: (case, model, gains): the paper's line and circle, a REMUS line on the suite remus's design model.
+DESIGNS = [("line", PAPER, LQIGains()), ("circle", PAPER, LQIGains()), ("remus-line", IDENTIFIED, REMUS_GAINS)]
 
 
 def _reference(case: str) -> np.ndarray:
-    return registry.cases.get(case).coefficients()[:, None]
+    return (REMUS_LINE if case == "remus-line" else registry.cases.get(case)).coefficients()[:, None]
 
 
 def _closed_loop(case, model, gains):
@@ -122,7 +127,7 @@ def test_information_lqr_is_nominal_lqr_plant_is_the_plant_and_lqi_is_nominal():
     assert LQRPlantController.Gains is LQRController.Gains  # same gains, only the design model differs
 
 
-def _designed(cls, model, plant_name, params_name, actuators=None, case="transit"):
+def _designed(cls, model, plant_name, params_name, actuators=None, case="remus-line"):
     plant = registry.plants.get(plant_name)
     params = plant.params(params_name)
     ctrl = cls(model=model)

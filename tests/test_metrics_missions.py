@@ -49,11 +49,7 @@ def _turning_time(case_id: str, start: float) -> float:
     return float(np.sum(kappa > TURN_CURVATURE) * 0.1)
 
 
-@pytest.mark.parametrize("case_id", [
-    "figure-eight", "loiter", "survey",
-    pytest.param("transit", marks=pytest.mark.xfail(strict=True, reason="a straight line: no turn at all, whatever "
-                                                    "the duration (reported to the lead; the mission file is shared)")),
-])
+@pytest.mark.parametrize("case_id", ["figure-eight", "loiter", "survey", "transit"])
 def test_every_remus_mission_scores_a_turn_after_acquisition(case_id):
     assert case_id in resolve_suite("remus").cases
     assert _turning_time(case_id, ACQUIRED_BY) >= 10.0  # at least 10 s of turning inside [30 s, T]

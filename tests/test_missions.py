@@ -82,17 +82,34 @@ def test_survey_is_c3_with_the_legs_as_written():
     assert jerk.max() < 0.05  # bounded third derivative (m/s^3)
 
 
+def test_transit_is_out_and_back_with_a_smooth_port_turn():
+    """60 m north from 5 m east of the start, a 30 s U-turn to port, south on the track 20 m west (y = -15 m)."""
+    case = registry.cases.get("transit")
+    t = np.array([0.0, 40.0, 70.0, 120.0])
+    e = case.evaluate(t)
+    np.testing.assert_allclose(e[0].T, [[0, 5], [60, 5], [60, -15], [-15, -15]], atol=1e-9)
+    np.testing.assert_allclose(e[1].T, [[1.5, 0], [1.5, 0], [-1.5, 0], [-1.5, 0]], atol=1e-9)
+    for tj in (40.0, 70.0):  # position and three derivatives continuous at both ends of the turn
+        np.testing.assert_allclose(case.evaluate(np.array([tj - 1e-7])), case.evaluate(np.array([tj + 1e-7])),
+                                   atol=2e-6)
+    tt = np.linspace(40.0, 70.0, 3001)
+    v, a = case.evaluate(tt)[1:3]
+    signed = (v[0] * a[1] - v[1] * a[0]) / np.hypot(v[0], v[1]) ** 3  # 1/m; NED: < 0 turns to port
+    assert signed[1:-1].max() < 0.0 and 1.0 / -signed.min() > limits_for("remus-prestero").min_turn_radius
+
+
 def test_padding_adds_nothing_and_numba_equals_numpy():
-    line, survey = registry.cases.get("transit"), registry.cases.get("survey")
-    R = reference_columns([line.coefficients(), survey.coefficients()])
-    assert R.shape == (len(survey.coefficients()), 2)
-    kern = jit_function(reference_kernel)
-    for t in (0.0, 12.3, 55.0, 95.0, 179.9):
-        padded = reference_kernel(t, *R[:, 0])
-        alone = reference_kernel(t, *line.coefficients())
-        np.testing.assert_array_equal(np.array(padded, dtype=float), np.array(alone, dtype=float))
-        np.testing.assert_allclose(kern(t, *R[:, 1]), np.array(reference_kernel(t, *R[:, 1]), dtype=float),
-                                   rtol=1e-13, atol=1e-12)
+    survey = registry.cases.get("survey")
+    for short in (registry.cases.get("line"), registry.cases.get("transit")):  # no piece; 3 pieces of 5
+        R = reference_columns([short.coefficients(), survey.coefficients()])
+        assert R.shape == (len(survey.coefficients()), 2)
+        kern = jit_function(reference_kernel)
+        for t in (0.0, 12.3, 55.0, 95.0, 179.9):
+            padded = reference_kernel(t, *R[:, 0])
+            alone = reference_kernel(t, *short.coefficients())
+            np.testing.assert_array_equal(np.array(padded, dtype=float), np.array(alone, dtype=float))
+            np.testing.assert_allclose(kern(t, *R[:, 1]), np.array(reference_kernel(t, *R[:, 1]), dtype=float),
+                                       rtol=1e-13, atol=1e-12)
 
 
 @pytest.mark.parametrize("mission", MISSIONS)

@@ -31,6 +31,7 @@ import bench
 from bench.cli import main
 from bench.cli.report import report_dirs
 from bench.studies import matrix
+from bench.studies import plan as planner
 from bench.studies.matrix import plan_runs
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -99,7 +100,7 @@ def test_the_report_goes_beside_the_results_unless_the_suite_writes_its_own(tmp_
     monkeypatch.chdir(tmp_path)  # outside the checkout the suite's folders are not the committed ones
     assert plan_runs(all=True, **quick).reports_dir == Path("datasets/runs/reports")
     monkeypatch.chdir(ROOT)
-    monkeypatch.setattr(matrix, "source_root", lambda: None)  # as from an installed wheel
+    monkeypatch.setattr(planner, "source_root", lambda: None)  # as from an installed wheel (the planner's module)
     assert plan_runs(all=True, **quick).reports_dir == Path("datasets/runs/reports")
     assert plan_runs(suite="remus", **quick).reports_dir == Path("datasets/runs-remus/reports")
     assert report_dirs(None, None) == (Path("datasets/runs"), Path("datasets/runs/reports"))

@@ -68,3 +68,17 @@ def test_the_nmpc_section_says_when_its_module_is_not_there(monkeypatch):
     module = perf._nmpc_module(lines.append)
     assert module is fake and module.markdown(module.measure(True)) == "## NMPC {'quick': True}"
 
+
+
+def test_the_quick_page_has_the_rows_quick_measures_and_no_target_of_a_row_it_leaves_out():
+    # --quick: the matrix simulation, the four laws' process, the 200-run sweep, dask on 2 workers only
+    matrix = Row("(c) `bench run --all` simulation alone", 0.3, 48, cpu=0.5, others=0.0)
+    four = Row("(c) four original laws", 1.2, 48, cpu=1.5, others=0.0)
+    sweep = Row("(d) `bench sweep`, 200 runs x 30 s", 6.0, 200, memory=5e8, cpu=11.0, others=0.0)
+    dask2 = Row("(e) dask LocalCluster, 2 worker processes", 3.5, 80, cpu=6.0, others=0.0, extra={"runs_per_s": 23})
+    res = {"matrix": matrix, "run_all_four": four, "sweep": sweep, "dask2": dask2}
+    text = render(_info(True, 55.0), [matrix, four, sweep, dask2], res, {})
+    assert "`bench run --all` simulation (48 runs) <= 1 s | 0.30 s | yes |" in text
+    assert "200-run sweep peak memory < 2 GB" in text and "no larger than the" not in text
+    assert "whole process <= 2 s" not in text and "dask, 2 local workers >=" not in text
+    assert "`bench perf --quick` <= 60 s | 55 s | yes |" in text

@@ -157,9 +157,11 @@ def test_the_shipped_example_policy(tmp_path):
     np.testing.assert_allclose(npz(obs), onnx(obs), atol=1e-5)
     name, gains = load_gains(here / "transit.toml")
     assert name == "policy" and Path(gains["file"]) == here / "transit.npz"
-    run = bench.run("policy", "transit", "current-0.3", suite="remus", gains=str(here / "transit.toml"),
-                    duration=40.0)
+    run = bench.run("policy", "transit", "current-0.3", suite="remus", gains=str(here / "transit.toml"))
     assert run.status == "ok" and run.metrics["ss_ct_rms_error"] < 1.0  # the zero policy loses the line
+    # trained on the mission with its U-turn, it holds the path through it (1.6 m measured; 5.7 m for the
+    # policy trained on the straight transit before the turn): the whole mission, the turn included
+    assert run.metrics["path_ct_max_error"] < 3.0
 
 
 def test_a_suite_of_every_law_runs_policy_only_where_it_is_named():

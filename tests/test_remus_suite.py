@@ -59,8 +59,15 @@ def test_lqr_designed_on_remus_prestero_holds_the_transit():
     e = position_error(run.trace)
     assert e[0] == pytest.approx(5.0) and e[-1] < 0.1  # from 5 m off the line to centimetres
     assert run.config["controller"]["designed_on"] == {"plant": "remus-prestero", "params": "sea-tuned"}
-    trim = run.config["controller"]["designs"][0]["trim"]
-    assert trim["tau_u0"] == pytest.approx(1.62 * 1.5**2, rel=1e-6)  # the thrust that holds 1.5 m/s
+    # the mission turns: a gain schedule on its curvature (0 on the legs; the U-turn to port, negative, at a
+    # radius between the 7.3 m floor of feasible turns and the 10 m of a turn that joins tracks 20 m apart)
+    sched = run.config["controller"]["designs"][0]
+    assert sched["schedule"] == "curvature" and -1 / 7.3 < min(sched["curvature_grid"]) < -1 / 10.0
+    assert abs(sched["curvature_grid"][-1]) < 1e-12  # the straight legs' design is on the grid
+    V_bar = sched["speed"]  # the mean speed, 1.5 m/s on the legs, down to 1.33 m/s in the turn
+    assert 1.33 < V_bar < 1.5
+    trim = sched["designs"][-1]["trim"]
+    assert trim["tau_u0"] == pytest.approx(1.62 * V_bar**2, rel=1e-6)  # the thrust that holds V_bar on a line
     assert LQRPlantController.information.model == "plant"
     assert registry.controllers.get("smc").information.model == "nominal"
 

@@ -214,7 +214,8 @@ def run_metrics(
     t_end = float(t[-1]) if len(t) else 0.0
     finite = np.isfinite(e)
     tf, ef = t[finite], e[finite]
-    ise = trapezoid(ef * ef, tf)
+    with np.errstate(over="ignore"):  # a diverged run's error can square past float range: inf is its ISE
+        ise = trapezoid(ef * ef, tf)
     full = status == "ok" and t_end >= duration - 1e-9
     ss = finite & (t >= duration - ss_window - 1e-9)
     nan = math.nan
@@ -232,7 +233,11 @@ def run_metrics(
     out |= control_metrics(control_stats)
     e_s, e_n, gam = path_errors(trace)
     fin_n, fin_s = np.isfinite(e_n) & finite, np.isfinite(e_s) & finite
-    rms = lambda v: float(np.sqrt(np.mean(v * v))) if len(v) else nan  # noqa: E731
+
+    def rms(v):  # inf where a diverged run's error squares past float range
+        with np.errstate(over="ignore"):
+            return float(np.sqrt(np.mean(v * v))) if len(v) else nan
+
     mx = lambda v: float(np.abs(v).max()) if len(v) else nan  # noqa: E731
     out["ct_rms_error"], out["ct_max_error"] = rms(e_n[fin_n]), mx(e_n[fin_n])
     out["at_rms_error"], out["at_max_error"] = rms(e_s[fin_s]), mx(e_s[fin_s])

@@ -23,7 +23,7 @@ ambiguities of a closest-point projection: a figure eight's crossing is passed
 twice 270 deg of turning apart, so the other pass is never a candidate; a
 circle's centre is equidistant from every point of the circle (the distance
 ``R`` is then right whichever point is taken; only ``along_track_lag`` is
-arbitrary there); a straight transit has no turning, and the 10 s bound keeps
+arbitrary there); a straight leg has no turning, and the 10 s bound keeps
 the cost linear in the run length. A vehicle more than ``window`` s behind (or
 ahead of) its reference is measured to the window's end: falling that far
 behind reads as distance from the path.

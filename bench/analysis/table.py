@@ -10,15 +10,20 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
 
 from bench.analysis.metrics import IDENTITY_COLUMNS, SUCCESS_TUBE, TABLE_METRIC_COLUMNS, trace_metrics
 from bench.analysis.path import config_current
 from bench.analysis.score import BEYOND_LIMIT_SHARE
 from bench.control import Information
 
-__all__ = ["NOTE_COLUMNS", "TABLE_IDENTITY", "beyond_limit", "metrics_table", "run_information", "run_warnings"]
+if TYPE_CHECKING:  # pandas is imported where the DataFrame is made: `bench run` writes the table from its rows
+    import pandas as pd
+
+__all__ = ["NOTE_COLUMNS", "TABLE_IDENTITY", "beyond_limit", "metrics_rows", "metrics_table", "run_information",
+           "run_warnings"]
 
 
 #: Text columns after the metrics: ``beyond_limit``, the channels whose *command* exceeds the actuator's limit
@@ -72,6 +77,16 @@ def metrics_table(runs: Iterable[tuple[Mapping[str, np.ndarray], Mapping[str, An
     """One row per run: :data:`TABLE_IDENTITY`, :data:`bench.analysis.metrics.TABLE_METRIC_COLUMNS` (``tube``,
     m: of ``success`` and of the acquisition), then :data:`NOTE_COLUMNS`. The energy's current is the run's
     logged ``config.disturbance.current`` (:func:`bench.analysis.path.config_current`) when the trace logs none."""
+    import pandas as pd
+
+    columns, rows = metrics_rows(runs, band, ss_window, tube)
+    return pd.DataFrame(rows, columns=columns).reset_index(drop=True)
+
+
+def metrics_rows(runs: Iterable[tuple[Mapping[str, np.ndarray], Mapping[str, Any]]], band: float = 0.05,
+                 ss_window: float = 10.0, tube: float = SUCCESS_TUBE) -> tuple[list[str], list[dict[str, Any]]]:
+    """:func:`metrics_table` as its columns and its rows (dicts), sorted by controller, case, disturbance (a stable
+    sort), without pandas (:func:`bench.logs.results.write_metrics_rows` writes them)."""
     rows = []
     for trace, summary in runs:
         config = summary["config"]
@@ -83,5 +98,5 @@ def metrics_table(runs: Iterable[tuple[Mapping[str, np.ndarray], Mapping[str, An
         row["beyond_limit"] = beyond_limit(row)
         row["warnings"] = run_warnings(summary)
         rows.append(row)
-    df = pd.DataFrame(rows, columns=[*TABLE_IDENTITY, *TABLE_METRIC_COLUMNS, *NOTE_COLUMNS])
-    return df.sort_values(["controller", "case", "disturbance"], kind="stable").reset_index(drop=True)
+    rows.sort(key=lambda row: (row["controller"], row["case"], row["disturbance"]))  # stable, as before
+    return [*TABLE_IDENTITY, *TABLE_METRIC_COLUMNS, *NOTE_COLUMNS], rows

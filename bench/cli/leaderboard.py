@@ -27,13 +27,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", action="append", metavar="NAME",
                    help="a third-party law (a plugin) ranked beside the file's laws under the same protocol "
                         "(repeatable); only its runs are computed, the shipped laws' are kept in --out")
-    p.add_argument("--gains", type=Path, metavar="FILE", help="gains file of the one --controller entry")
+    p.add_argument("--gains", type=Path, action="append", metavar="FILE",
+                   help="gains file of the --controller entry (repeatable: one per --controller, paired in order)")
     p.add_argument("--tune", type=int, metavar="N",
                    help="first tune every law (and entry) without a tuned file of at least N trials "
                         "(bench tune --suite S --controller L --budget N), into --gains-dir")
     p.add_argument("--gains-dir", type=Path, metavar="DIR",
                    help="where the tuned gains files are, DIR/<suite>/<law>.toml (default datasets/gains)")
     p.add_argument("--no-tuned", action="store_true", help="rank the laws at their defaults only")
+    p.add_argument("--entries", type=Path, metavar="DIR",
+                   help="then pack every entry ranked (laws, law@tuned, --controller entries) into DIR/<entry>/ "
+                        "from the runs just ranked (bench entry, docs/entries.md; e.g. reports/entries)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress")
 
 
@@ -48,14 +52,26 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     _positive(args, "replicates", "workers", "tune")
-    if args.gains is not None and len(args.controller or []) != 1:
-        raise InputError(f"option '--gains': found {str(args.gains)!r} with {len(args.controller or [])} "
-                         "--controller entries, expected exactly one --controller")
-    if args.gains is not None and not args.gains.is_file():
-        raise InputError(f"option '--gains': found {str(args.gains)!r}, expected an existing gains file")
+    gains = args.gains or []
+    if gains and len(gains) != len(args.controller or []):
+        raise InputError(f"option '--gains': found {len(gains)} gains files with {len(args.controller or [])} "
+                         "--controller entries, expected one per --controller (paired in order)")
+    for g in gains:
+        if not g.is_file():
+            raise InputError(f"option '--gains': found {str(g)!r}, expected an existing gains file")
     if args.tune and args.no_tuned:
         raise InputError("option '--no-tuned': found it with --tune, expected one of the two")
-    entries = [Entry(n, str(args.gains) if args.gains else "") for n in (args.controller or [])]
+    if args.entries is not None and args.replicates == 1:
+        raise InputError("option '--entries': found it with --replicates 1, expected --replicates >= 2 (an entry "
+                         "states intervals)")
+    from bench.logs.folder import check_writable
+
+    # every folder written, checked before anything runs: one line, exit 2, nothing written
+    for opt, path in (("--out", args.out), ("--reports-dir", args.reports_dir), ("--entries", args.entries),
+                      ("--gains-dir", args.gains_dir if args.tune else None)):
+        if path is not None:
+            check_writable(path, f"option '{opt}'")
+    entries = [Entry(n, str(g) if g else "") for n, g in zip(args.controller or [], gains or [None] * 99)]
     gains_dir = args.gains_dir or ""
     lb = load_leaderboard(args.leaderboard, entries=entries, gains_dir=gains_dir,
                           tuned=False if args.no_tuned else None)
@@ -88,4 +104,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"{suite:<10} rank {first['rank'].iloc[0]}: " + ", ".join(first["controller"]) +
               f" (score {first['score'].iloc[0]:.3g} m)")
     print(f"leaderboard written to {page}")
+    if args.entries is not None:
+        from bench.studies.entry import pack_entries
+
+        stage(f"entries into {args.entries}", progress)
+        paths = pack_entries(lb, args.entries, args.out, args.suite or (), args.replicates, args.workers, progress)
+        print(f"{len(paths)} entries written to {args.entries}")
     return 0

@@ -18,13 +18,17 @@ import json
 from pathlib import Path
 from typing import Any
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from bench.logs.atomic import atomic_path
 from bench.sim.harness import TRACE_UNITS, RunResult
+
+if TYPE_CHECKING:  # pandas is imported where a DataFrame is made: `bench run` writes its traces without it
+    import pandas as pd
 
 __all__ = ["META_KEY", "read_trace", "run_dir", "run_summary", "stored_pair", "trace_frame", "write_trace"]
 
@@ -70,14 +74,19 @@ def stored_pair(result: RunResult, controller_units: dict[str, str] | None = Non
 
 
 def trace_frame(result: RunResult) -> pd.DataFrame:
+    import pandas as pd
+
     return pd.DataFrame({k: np.asarray(v, dtype=float) for k, v in result.trace.items()})
 
 
 def write_trace(result: RunResult, out: str | Path, controller_units: dict[str, str] | None = None) -> Path:
     """Write the run's trace atomically; returns the final path."""
     path = run_dir(out, result.controller, result.case, result.disturbance) / TRACE_NAME
-    columns = {k: np.asarray(v, dtype=float) for k, v in result.trace.items()}  # the columns of trace_frame
-    table = pa.table(columns, metadata={META_KEY: _metadata(result, controller_units)})
+    columns = {k: np.ascontiguousarray(v, dtype=float) for k, v in result.trace.items()}  # trace_frame's columns
+    # float64 arrays over the numpy buffers (NaN a value, not a null: as pa.table(columns) builds them), without
+    # pa.array's check for pandas objects, which imports pandas (a third of a small `bench run`'s time)
+    arrays = [pa.Array.from_buffers(pa.float64(), len(a), [None, pa.py_buffer(a)]) for a in columns.values()]
+    table = pa.Table.from_arrays(arrays, names=list(columns), metadata={META_KEY: _metadata(result, controller_units)})
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp, compression="zstd")
     return path

@@ -2,6 +2,8 @@
 
 :mod:`~bench.report.build` writes a report (``bench report``);
 :mod:`~bench.report.tables` the markdown tables, :mod:`~bench.report.figures` the
-paper's figures for every case x disturbance, :mod:`~bench.report.page` the
+paper's figures for every case x disturbance (their vocabulary in
+:mod:`~bench.report.figure_style`, the builder of each kind in
+:mod:`~bench.report.figure_kinds`), :mod:`~bench.report.page` the
 results page ``README.md``.
 """

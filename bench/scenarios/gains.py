@@ -4,8 +4,9 @@ A gains file is TOML with ``controller`` (a registered name), a ``[gains]``
 table (gain name -> number, or a list of numbers for a law's derived gains,
 such as the LQR's ``Q_diag``) and an optional ``[tune]`` or ``[tuning]`` table
 (provenance, not read back: ``bench tune --case`` writes the first, ``bench
-tune --suite`` the second). :func:`load_gains` reads one; :func:`gain_overrides` checks
-the gains against the law's own gains dataclass (names and the law's checks),
+tune --suite`` the second). :func:`load_gains` reads one (every number as a float); :func:`gain_overrides` checks
+the gains against the law's own gains dataclass (names, whole numbers for its ``int`` fields, which it hands
+on as ints: :func:`bench.control.whole_number_gains`; the law's checks),
 after the law's :meth:`bench.control.Controller.gains_from_table` has mapped
 derived gains back onto its fields; :func:`gains_template` is the file
 ``bench list --gains NAME`` prints: the law's defaults, accepted by ``--gains``;
@@ -19,6 +20,7 @@ import math
 from dataclasses import asdict, fields, is_dataclass
 from pathlib import Path
 
+from bench.control import whole_number_gains
 from bench.errors import InputError
 from bench.scenarios.tables import check_keys, read_toml
 
@@ -76,6 +78,7 @@ def gain_overrides(cls: type, gains: dict[str, float], where: str) -> dict[str, 
             raise InputError(f"{where}: unknown gain '{k}' for controller '{cls.name}', expected one of: "
                              f"{', '.join(known + derived)}")
     try:
+        gains = whole_number_gains(G, gains)  # a file's numbers are floats: 20.0 for an int field is 20
         G(**{**asdict(G()), **gains})
     except (TypeError, ValueError) as exc:
         raise InputError(f"{where}: {exc}") from None

@@ -1,6 +1,6 @@
-"""The compiled stepping loop, as code: the template :func:`bench.sim.engine.compiled_loop` renders.
+"""The compiled stepping loop, as code: the template :func:`bench.sim.compiled.compiled_loop` renders.
 
-This file is never imported. :mod:`bench.sim.engine` reads its text and
+This file is never imported. :mod:`bench.sim.compiled` reads its text and
 specialises it for one controller kernel on one plant (numba cannot unpack an
 array into a variable number of arguments): each line that ends in a ``#
 @NAME@`` tag is replaced with generated lines, and each ``*NAME_ARGS`` in a

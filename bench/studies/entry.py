@@ -1,25 +1,32 @@
 """Entries anyone can re-run (issue 22 section 3; docs/entries.md): ``bench entry NAME`` and ``bench entry verify``.
 
-:func:`pack_entry` runs one law (a registered law, with a gains file or its
-defaults; for ``policy``, the gains file names the policy file) on the
-leaderboard's protocol, alone (the leaderboard's sweep of each suite, its
-seeds, draws, tube and bootstrap, restricted to the entry; optionally fewer
-suites, cases or replicates), and writes a folder with everything a re-run
-needs:
+:func:`pack_entry` runs one entry of the leaderboard (a law of its file, at its
+defaults or as ``law@tuned`` / a variant of the file; or a registered law with
+a gains file, e.g. ``policy``) on the leaderboard's protocol, alone (the
+leaderboard's sweep of each suite, its seeds, draws, tube and bootstrap,
+restricted to the entry; optionally fewer suites, cases or replicates), and
+writes a folder with everything a re-run needs:
 
 * ``entry.json``: the law, its distribution and version, its information
-  contract, the gains file and its SHA-256 (and, for ``policy``, the policy
-  file and its SHA-256), the gains file's tuning tables (``[tune]``,
+  contract, the gains file given and its SHA-256 (and, for ``policy``, the
+  policy file and its SHA-256) with its tuning tables (``[tune]``,
   ``[tuning]``: the budget and log), the leaderboard (id, its file's SHA-256,
-  tube, bootstrap), per suite the sweep's seed, replicates, cases,
-  disturbances and fingerprint, and the scores: per case and pooled, the mean
-  score (m; the leaderboard's :func:`bench.studies.leaderboard_tables.run_scores`)
-  with its stratified 95 % bootstrap interval
-  (:func:`bench.analysis.ranking.stratified_interval`, strata (case,
-  disturbance)); the machine and versions (:func:`bench.logs.manifest.package_versions`,
-  platform, Python);
-* the gains file and the policy file, copied (the gains file's ``file`` made
-  relative to the folder), and ``runs/<sweep>/``: the entry's runs.
+  tube, bootstrap), per suite the gains file that suite ran (copied), the
+  sweep's seed, replicates, cases, disturbances and fingerprint, and the
+  scores: per case and pooled, the mean score (m; the leaderboard's
+  :func:`bench.studies.leaderboard_tables.run_scores`) with its stratified 95 %
+  bootstrap interval (:func:`bench.analysis.ranking.stratified_interval`, strata
+  (case, disturbance), the runs in the page's order: the same numbers as the
+  page's); the machine and versions (:func:`bench.logs.manifest.package_versions`);
+* ``scores.csv``: every run's score (suite, case, disturbance, replicate, status, score in m);
+* the gains files and the policy file, copied (a gains file's ``file`` made relative to its copy);
+* ``runs/<sweep>/``: the entry's runs (unless ``keep_runs`` is false).
+
+``runs``: a folder of the leaderboard's sweeps (``bench leaderboard --out``):
+the entry's chunks there whose fingerprint matches are reused, only the others
+computed (:func:`bench.studies.sweep.run_sweep` resumes by fingerprint).
+:func:`pack_entries` packs every entry of a resolved leaderboard that way
+(``bench leaderboard --entries DIR``).
 
 :func:`verify_entry` re-runs the folder's protocol (with the folder's gains and
 policy files, their hashes checked first) into a scratch folder and says, per
@@ -28,8 +35,11 @@ score, whether the re-run's mean falls inside the stated interval.
 
 from __future__ import annotations
 
+import csv
 import hashlib
+import io
 import json
+import math
 import platform
 import shutil
 import sys
@@ -43,14 +53,20 @@ import numpy as np
 from bench import registry
 from bench.errors import InputError
 
-__all__ = ["ENTRY_FILE", "ENTRY_FORMAT", "pack_entry", "verify_entry"]
+__all__ = ["ENTRY_FILE", "ENTRY_FORMAT", "SCORES_FILE", "pack_entries", "pack_entry", "verify_entry"]
 
 ENTRY_FILE = "entry.json"
-ENTRY_FORMAT = 1  #: the layout of entry.json
+SCORES_FILE = "scores.csv"
+ENTRY_FORMAT = 2  #: the layout of entry.json (2: per-suite gains, scores.csv, law@label entries)
+_KEYS = ["case", "disturbance", "replicate"]  #: the page's order of the draws (leaderboard_tables._aligned)
 
 
 def _sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _base(name: str) -> str:
+    return name.split("@", 1)[0]
 
 
 def _distribution(name: str) -> tuple[str, str]:
@@ -63,31 +79,42 @@ def _distribution(name: str) -> tuple[str, str]:
     return "", ""
 
 
-def _copy_gains(name: str, gains: str | Path | None, folder: Path) -> tuple[Path | None, dict[str, Any]]:
-    """Copy the gains file (and a file it names, the policy's) into ``folder``; returns the copy and its record."""
+def _source(path: str | Path) -> str:
+    """A gains file's name for the record: relative to the data folder's parent or the current folder."""
+    from bench.scenarios.tables import data_dir
+
+    p = Path(path).resolve()
+    for root in (data_dir().parent, Path.cwd()):
+        try:
+            return p.relative_to(root.resolve()).as_posix()
+        except ValueError:
+            pass
+    return p.name
+
+
+def _copy_gains(base: str, gains: str | Path, folder: Path) -> tuple[Path, dict[str, Any]]:
+    """Copy a gains file (and a file it names, the policy's) into ``folder``; returns the copy and its record."""
+    from bench.logs.atomic import atomic_write_bytes, atomic_write_text
     from bench.scenarios.gains import load_gains
     from bench.scenarios.tables import read_toml
 
-    if gains is None:
-        return None, {}
     src = Path(gains)
     law, values = load_gains(src)
-    if law != name:
-        raise InputError(f"option '--gains': {src} names controller '{law}', expected '{name}'")
+    if law != base:
+        raise InputError(f"option '--gains': {src} names controller '{law}', expected '{base}'")
     table = read_toml(src, f"gains file {src}", InputError)
-    record: dict[str, Any] = {"file": src.name, "sha256": _sha256(src)}
+    record: dict[str, Any] = {"source": _source(src), "source_sha256": _sha256(src)}
     for key in ("tune", "tuning"):
         if isinstance(table.get(key), dict):
             record[key] = table[key]
     text = src.read_text()
-    files = {k: v for k, v in values.items() if isinstance(v, str)}
+    files = {k: v for k, v in values.items() if isinstance(v, str) and v}
     for key, path in files.items():  # a file the law reads: copied beside, named relative
         p = Path(path)
         if not p.is_file():
             raise InputError(f"gains file {src}: field 'gains.{key}': found '{path}', expected an existing file")
-        shutil.copy2(p, folder / p.name)
+        atomic_write_bytes(folder / p.name, p.read_bytes())
         record.setdefault("files", {})[key] = {"file": p.name, "sha256": _sha256(folder / p.name)}
-    dest = folder / src.name
     if files:  # the copy names the copies: one line per file gain, rewritten
         out, in_gains = [], False
         for ln in text.splitlines():
@@ -99,34 +126,61 @@ def _copy_gains(name: str, gains: str | Path | None, folder: Path) -> tuple[Path
                 ln = f'{key} = "{Path(files[key]).name}"'
             out.append(ln)
         text = "\n".join(out) + "\n"
-    from bench.logs.atomic import atomic_write_text
-
+    dest = folder / src.name
     atomic_write_text(dest, text)
-    record["source_sha256"], record["sha256"] = record["sha256"], _sha256(dest)
+    record["sha256"] = _sha256(dest)
     return dest, record
 
 
-def _specs(name: str, gains: Path | None, leaderboard: str | Path, suites, cases, replicates):
-    from bench.scenarios.tables import read_toml
-    from bench.studies.leaderboard import Entry, leaderboard_path, load_leaderboard
+def _variant(name: str, base: str, path: str | Path):
+    """``name`` running ``base`` with the gains of the file ``path`` (checked by the law's gains dataclass)."""
     from bench.studies.sweep import Variant, resolve_variants
 
-    shipped = name in (read_toml(leaderboard_path(leaderboard)).get("controllers") or [])
-    if shipped:  # a law of the file: its own definition (the suite's gains file), or the gains given
-        lb = load_leaderboard(leaderboard, tuned=False)
-    else:
-        lb = load_leaderboard(leaderboard, entries=[Entry(name, str(gains) if gains else "")], tuned=False)
-    given = None
-    if shipped and gains:
-        (given,) = resolve_variants((f"{name}@gains",), {f"{name}@gains": str(gains)}, "option '--gains'")
+    (v,) = resolve_variants((f"{base}@gains",), {f"{base}@gains": str(path)}, "option '--gains'")
+    return Variant(name, base, v.gains_file, v.overrides)
+
+
+def _leaderboard(leaderboard, name: str, gains_dir: str | Path = ""):
+    """The leaderboard resolved with ``name``'s law among its entries (a law not in the file joins as an entry)."""
+    from bench.scenarios.tables import read_toml
+    from bench.studies.leaderboard import Entry, Leaderboard, leaderboard_path, load_leaderboard
+
+    if isinstance(leaderboard, Leaderboard):
+        return leaderboard
+    path = leaderboard_path(leaderboard)
+    own = [_base(c) for c in read_toml(path).get("controllers") or []]
+    base = _base(name)
+    if base not in registry.controllers:
+        raise InputError(f"NAME: found {name!r}, expected a registered law ({', '.join(registry.controllers.names())})"
+                         " or law@label of the leaderboard")
+    entries = [] if base in own else [Entry(base)]
+    return load_leaderboard(path, entries=entries, gains_dir=gains_dir or "", tuned=True)
+
+
+def _specs(name: str, leaderboard, gains=None, suite_gains=None, suites=(), cases=(), replicates=None,
+           gains_dir: str | Path = ""):
+    """The leaderboard and ``[(suite, its sweep restricted to the entry name)]``: the leaderboard's own
+    definition of ``name`` (the suite's gains file, the tuned file), or the gains file ``gains`` (every suite),
+    or ``suite_gains[suite]`` (verify: the folder's copies)."""
+    lb = _leaderboard(leaderboard, name, gains_dir)
+    base = _base(name)
+    given = _variant(name, base, gains) if gains else None
+    per_suite = {s: _variant(name, base, p) for s, p in (suite_gains or {}).items()}
+    if suites:
+        missing = [s for s in suites if s not in lb.suites]
+        if missing:
+            raise InputError(f"option '--suite': found {missing[0]!r}, expected one of the leaderboard's suites: "
+                             + ", ".join(lb.suites))
     specs = []
     for suite, spec in zip(lb.suites, lb.sweeps):
         if suites and suite not in suites:
             continue
-        own = [v for v in spec.variants if v.name == name] or [spec.variant(name)]
-        if given is not None:
-            own = [Variant(name, name, given.gains_file, given.overrides)]
-        spec = replace(spec, controllers=(name,), variants=tuple(own))
+        v = per_suite.get(suite) or given
+        if v is None and name in spec.controllers:
+            v = spec.variant(name)
+        if v is None:  # a tuned entry where this suite has no tuned file
+            continue
+        spec = replace(spec, controllers=(name,), variants=(v,))
         if cases:
             unknown = [c for c in cases if c not in [k.id for k in spec.cases]]
             if unknown:
@@ -136,16 +190,16 @@ def _specs(name: str, gains: Path | None, leaderboard: str | Path, suites, cases
         if replicates is not None:
             spec = replace(spec, replicates=int(replicates))
         specs.append((suite, spec))
-    if suites:
-        missing = [s for s in suites if s not in lb.suites]
-        if missing:
-            raise InputError(f"option '--suite': found {missing[0]!r}, expected one of the leaderboard's suites: "
-                             + ", ".join(lb.suites))
+    if not specs:
+        raise InputError(f"NAME: found {name!r}, expected an entry of leaderboard {lb.id!r} on "
+                         f"{', '.join(suites or lb.suites)} (a law of its file, law@tuned where a tuned gains file "
+                         "exists, or a registered law with --gains)")
     return lb, specs
 
 
 def _scores(runs, tube: float, bootstrap: int, seed: int) -> dict[str, dict[str, float]]:
-    """Per case and, over several, pooled (``"all"``): ``mean``, ``lo``, ``hi`` (m) and ``n`` of the runs' scores."""
+    """Per case and, over several, pooled (``"all"``): ``mean``, ``lo``, ``hi`` (m) and ``n`` of the runs' scores
+    (``runs`` in the page's order, :data:`_KEYS`: the page's resamples, hence its intervals)."""
     from bench.analysis.ranking import stratified_interval
     from bench.studies.leaderboard_tables import run_scores
 
@@ -155,69 +209,147 @@ def _scores(runs, tube: float, bootstrap: int, seed: int) -> dict[str, dict[str,
     cases = sorted(set(runs["case"]))
     for case in cases + (["all"] if len(cases) > 1 else []):
         m = np.ones(len(s), bool) if case == "all" else (runs["case"] == case).to_numpy()
-        mean, lo, hi = stratified_interval(s[m], [st for st, k in zip(strata, m) if k], bootstrap, seed)
+        mean, lo, hi = stratified_interval(s[m], [st if case == "all" else st[1] for st, k in zip(strata, m) if k],
+                                           bootstrap, seed)
         out[case] = {"mean": float(mean), "lo": float(lo), "hi": float(hi), "n": int(m.sum())}
     return out
 
 
-def _run(specs, out: Path, lb, workers, progress: bool) -> dict[str, Any]:
+def _run(specs, out: Path, lb, workers, progress: bool, reuse: Path | None = None, label: str = ""):
+    """Run (or reuse from ``reuse``) each suite's sweep of the entry into ``out``; returns (suites record, per-run
+    score rows, runs reused, runs computed)."""
     import pandas as pd
 
+    from bench.studies.leaderboard import stage
+    from bench.studies.leaderboard_tables import run_scores
     from bench.studies.sweep import run_sweep
 
-    suites = {}
+    suites, rows, kept, computed = {}, [], 0, 0
     for suite, spec in specs:
-        manifest = run_sweep(spec, out / spec.id, workers=workers, progress=progress, log=lambda *a: None)
-        runs = pd.read_parquet(manifest["runs_file"])
+        name = spec.controllers[0]
+        dest = Path(out) / spec.id
+        src = Path(reuse) / spec.id / "chunks" / name if reuse is not None else None
+        if src is not None and src.is_dir():  # the sweep resumes the chunks whose fingerprint matches
+            shutil.copytree(src, dest / "chunks" / name, dirs_exist_ok=True)
+        manifest = run_sweep(spec, dest, workers=workers, progress=progress, log=lambda *a: None)
+        kept, computed = kept + manifest["resumed_runs"], computed + manifest["computed_runs"]
+        if label:
+            stage(f"entry {label}: suite {suite}: {manifest['resumed_runs']} runs reused, "
+                  f"{manifest['computed_runs']} computed", progress)
+        runs = pd.read_parquet(manifest["runs_file"]).sort_values(_KEYS, kind="stable").reset_index(drop=True)
+        per_run = np.asarray(run_scores(runs, lb.tube), dtype=float)
+        rows += [{"suite": suite, "case": c, "disturbance": d, "replicate": int(r), "status": st, "score": repr(x)}
+                 for c, d, r, st, x in zip(runs["case"], runs["disturbance"], runs["replicate"], runs["status"],
+                                           per_run.tolist())]
         suites[suite] = {"sweep": spec.id, "seed": spec.seed, "replicates": spec.replicates,
                          "cases": [c.id for c in spec.cases], "disturbances": [d.id for d in spec.disturbances],
-                         "fingerprint": spec.fingerprint(spec.controllers[0]),
+                         "fingerprint": spec.fingerprint(name),
                          "scores": _scores(runs, lb.tube, lb.bootstrap, spec.seed)}
-    return suites
+    return suites, rows, kept, computed
 
 
-def pack_entry(name: str, folder: str | Path, gains: str | Path | None = None, leaderboard: str | Path = "leaderboard",
+def _scores_csv(rows) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, ["suite", "case", "disturbance", "replicate", "status", "score"], lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def _lb_record(lb) -> dict[str, Any]:
+    from bench.scenarios.tables import data_dir
+
+    src = Path(lb.source)
+    rec = {"id": lb.id, "file": src.name, "sha256": _sha256(src), "tube": lb.tube, "bootstrap": lb.bootstrap}
+    if src.resolve() != (data_dir() / "leaderboards" / f"{lb.id}.toml").resolve():
+        rec["path"] = str(src)  # not the shipped file: verify reads it from there
+    return rec
+
+
+def pack_entry(name: str, folder: str | Path, gains: str | Path | None = None, leaderboard="leaderboard",
                suites: Sequence[str] = (), cases: Sequence[str] = (), replicates: int | None = None,
-               workers: int | None = None, progress: bool = True) -> Path:
-    """Run ``name`` on the leaderboard's protocol and write its entry folder (module docstring); returns entry.json."""
+               workers: int | None = None, progress: bool = True, runs: str | Path | None = None,
+               keep_runs: bool = True, gains_dir: str | Path = "") -> Path:
+    """Run ``name`` on the leaderboard's protocol and write its entry folder (module docstring); returns entry.json.
+
+    ``leaderboard``: a file or id, or a resolved :class:`bench.studies.leaderboard.Leaderboard` (its
+    entries, tuned variants and replicates as resolved); ``runs``: the leaderboard's ``--out`` to reuse."""
     from bench.control import Information
     from bench.logs.atomic import atomic_write_text
+    from bench.logs.folder import check_writable
     from bench.logs.manifest import package_versions, utc_now
-    from bench.studies.leaderboard import leaderboard_path
 
-    cls = registry.controllers.get(name)
     if replicates is not None and (isinstance(replicates, bool) or not isinstance(replicates, int) or replicates < 2):
         raise InputError(f"option '--replicates': found {replicates!r}, expected a whole number >= 2 (an interval)")
     folder = Path(folder)
-    _, checked = _specs(name, Path(gains) if gains else None, leaderboard, suites, cases, replicates)
-    for suite, spec in checked:  # bad input (a gains file, a policy file) is one line before anything is written
+    check_writable(folder, "option '--out'")
+    if gains is not None and not Path(gains).is_file():
+        raise InputError(f"option '--gains': found {str(gains)!r}, expected an existing gains file")
+    if _base(name) not in registry.controllers:
+        raise InputError(f"NAME: found {name!r}, expected a registered law ({', '.join(registry.controllers.names())})"
+                         " or law@label of the leaderboard")
+    cls = registry.controllers.get(_base(name))
+    lb, specs = _specs(name, leaderboard, gains, None, suites, cases, replicates, gains_dir)
+    for suite, spec in specs:  # bad input (a gains file, a policy file) is one line before anything is written
         try:
             spec.variant(name).build(cls, spec.model)
         except (TypeError, ValueError) as exc:
             raise InputError(f"controller '{name}' on suite {suite}: cannot be built with these gains "
                              f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
     folder.mkdir(parents=True, exist_ok=True)
-    copied, gains_record = _copy_gains(name, gains, folder)
-    lb, specs = _specs(name, copied, leaderboard, suites, cases, replicates)
-    suites_out = _run(specs, folder / "runs", lb, workers, progress)
-    dist, version = _distribution(name)
+    gains_record: dict[str, Any] = {}
+    if gains is not None:
+        copy, gains_record = _copy_gains(_base(name), gains, folder)
+        gains_record["file"] = copy.name
+    per_suite = {}
+    for suite, spec in specs:  # the gains file each suite runs, copied (the given one once, at the top)
+        v = spec.variant(name)
+        if not v.gains_file:
+            continue
+        if gains is not None:
+            per_suite[suite] = {"file": gains_record["file"], "sha256": gains_record["sha256"]}
+            continue
+        copy, rec = _copy_gains(_base(name), v.gains_file, folder / "gains" / suite)
+        per_suite[suite] = rec | {"file": copy.relative_to(folder).as_posix()}
+        for f in (rec.get("files") or {}).values():
+            f["file"] = (copy.parent / f["file"]).relative_to(folder).as_posix()
+    scratch = None if keep_runs else Path(tempfile.mkdtemp(prefix="bench-entry-"))
+    try:
+        suites_out, rows, _, _ = _run(specs, scratch or folder / "runs", lb, workers, progress,
+                                      Path(runs) if runs is not None else None, label=name)
+    finally:
+        if scratch is not None:
+            shutil.rmtree(scratch, ignore_errors=True)
+    for suite, rec in per_suite.items():
+        suites_out[suite]["gains"] = rec
+    dist, version = _distribution(_base(name))
     info = getattr(cls, "information", None)
-    lb_file = leaderboard_path(leaderboard)
     entry = {
-        "format": ENTRY_FORMAT, "entry": name, "class": f"{cls.__module__}.{cls.__qualname__}",
+        "format": ENTRY_FORMAT, "entry": name, "law": _base(name), "class": f"{cls.__module__}.{cls.__qualname__}",
         "distribution": dist, "version": version,
         "information": info.as_dict() if isinstance(info, Information) else {},
-        "gains": gains_record, "created": utc_now().isoformat(),
-        "leaderboard": {"id": lb.id, "file": lb_file.name, "sha256": _sha256(lb_file), "tube": lb.tube,
-                        "bootstrap": lb.bootstrap},
+        "gains": gains_record, "created": utc_now().isoformat(), "leaderboard": _lb_record(lb),
         "selection": {"suites": list(suites), "cases": list(cases), "replicates": replicates},
-        "suites": suites_out,
+        "suites": suites_out, "scores_file": SCORES_FILE,
         "machine": {"python": sys.version.split()[0], "platform": platform.platform(),
                     "machine": platform.machine(), "versions": package_versions()},
     }
+    atomic_write_text(folder / SCORES_FILE, _scores_csv(rows))
     path = folder / ENTRY_FILE
     atomic_write_text(path, json.dumps(entry, indent=2, sort_keys=True, default=str) + "\n")
     return path
+
+
+def pack_entries(lb, folder: str | Path, runs: str | Path, suites: Sequence[str] = (),
+                 replicates: int | None = None, workers: int | None = None, progress: bool = True) -> list[Path]:
+    """Every entry of the resolved leaderboard ``lb`` (its laws, ``law@tuned``, variants, third-party entries)
+    packed into ``folder/<entry>/`` from the runs in ``runs`` (its ``--out``; without the runs themselves:
+    ``scores.csv`` holds each run's score). ``suites``, ``replicates``: the narrowing ``lb`` was resolved with,
+    recorded so that ``verify`` repeats it. Returns the entry.json files."""
+    names = list(dict.fromkeys(c for spec in lb.sweeps for c in spec.controllers))
+    gains = {e.name: e.gains for e in lb.entries if e.gains}
+    return [pack_entry(n, Path(folder) / n, gains.get(n), lb, suites, replicates=replicates, workers=workers,
+                       progress=progress, runs=runs, keep_runs=False) for n in names]
 
 
 def _read_entry(folder: Path) -> dict[str, Any]:
@@ -234,53 +366,101 @@ def _read_entry(folder: Path) -> dict[str, Any]:
     return entry
 
 
+def _check_files(folder: Path, entry: dict) -> None:
+    """Every copied file against its stated SHA-256 (one line naming the first that differs)."""
+    recs = []
+    for g in [entry.get("gains") or {}] + [s.get("gains") or {} for s in entry["suites"].values()]:
+        if g:
+            recs += [g] + list((g.get("files") or {}).values())
+    for rec in recs:
+        p = folder / rec["file"]
+        if not p.is_file() or _sha256(p) != rec["sha256"]:
+            raise InputError(f"entry folder {folder}: {rec['file']} missing or its SHA-256 differs from the one stated")
+
+
+def _packed_scores(folder: Path) -> dict[tuple, float]:
+    path = folder / SCORES_FILE
+    if not path.is_file():
+        return {}
+    with path.open() as f:
+        return {(r["suite"], r["case"], r["disturbance"], int(r["replicate"])): float(r["score"])
+                for r in csv.DictReader(f)}
+
+
+def _leaderboard_ref(entry: dict, notes: list[str]):
+    """What verify re-runs on: the recorded path of a file that is not the shipped one, else the id."""
+    rec = entry["leaderboard"]
+    from bench.studies.leaderboard import leaderboard_path
+
+    path = Path(rec["path"]) if rec.get("path") and Path(rec["path"]).is_file() else leaderboard_path(rec["id"])
+    if not path.is_file():
+        raise InputError(f"entry.json: field 'leaderboard': found {rec.get('path') or rec['id']!r}, expected a "
+                         "leaderboard file here")
+    if _sha256(path) != rec["sha256"]:
+        notes.append(f"leaderboard file {path.name}: its SHA-256 differs from the one packed (another protocol?)")
+    return path
+
+
 def verify_entry(folder: str | Path, workers: int | None = None, progress: bool = True,
-                 scratch: str | Path | None = None) -> tuple[bool, list[dict[str, Any]], list[str]]:
+                 scratch: str | Path | None = None, suites: Sequence[str] = (),
+                 cases: Sequence[str] = ()) -> tuple[bool, list[dict[str, Any]], list[str]]:
     """Re-run an entry folder; returns ``(all inside, rows, notes)``: a row per suite x score with the stated
-    interval and the re-run's mean, notes on what differs from the packing machine (versions)."""
+    interval and the re-run's mean, notes on what differs from the packing machine (versions, fingerprints,
+    per-run scores). ``suites``, ``cases``: re-run only those (a quick check; the pooled scores are then not
+    compared when cases are left out)."""
     from bench.logs.manifest import package_versions
 
     folder = Path(folder)
     entry = _read_entry(folder)
     name = entry["entry"]
-    if name not in registry.controllers:
-        raise InputError(f"{folder / ENTRY_FILE}: field 'entry': law {name!r} is not registered here (install "
+    if _base(name) not in registry.controllers:
+        raise InputError(f"{folder / ENTRY_FILE}: field 'entry': law {_base(name)!r} is not registered here (install "
                          f"{entry.get('distribution') or 'its plugin'} {entry.get('version', '')})")
-    notes = []
-    g = entry.get("gains") or {}
-    gains = None
-    if g:
-        gains = folder / g["file"]
-        for rec in [g] + list((g.get("files") or {}).values()):
-            p = folder / rec["file"]
-            if not p.is_file() or _sha256(p) != rec["sha256"]:
-                raise InputError(f"entry folder {folder}: {rec['file']} missing or its SHA-256 differs from the "
-                                 "one stated")
-    dist, version = _distribution(name)
+    _check_files(folder, entry)
+    stated_suites = entry["suites"]
+    for opt, given, known in (("--suite", suites, list(stated_suites)),
+                              ("--case", cases, [c for s in stated_suites.values() for c in s["cases"]])):
+        bad = [x for x in given if x not in known]
+        if bad:
+            raise InputError(f"option '{opt}': found {bad[0]!r}, expected one of the entry's: {', '.join(known)}")
+    notes: list[str] = []
+    dist, version = _distribution(_base(name))
     if version != entry.get("version"):
-        notes.append(f"{name}: version {version or '(none)'} here, {entry.get('version') or '(none)'} packed")
+        notes.append(f"{_base(name)}: version {version or '(none)'} here, {entry.get('version') or '(none)'} packed")
     here = package_versions()
     for k, v in (entry.get("machine", {}).get("versions") or {}).items():
         if here.get(k) != v:
             notes.append(f"{k}: {here.get(k)} here, {v} packed")
+    lb_ref = _leaderboard_ref(entry, notes)
     sel = entry.get("selection", {})
-    lb_id = entry["leaderboard"]["id"]
-    lb, specs = _specs(name, gains, lb_id, sel.get("suites") or (), sel.get("cases") or (), sel.get("replicates"))
+    packed = _packed_scores(folder)
+    rows, ok = [], True
     tmp = Path(tempfile.mkdtemp(prefix="bench-entry-", dir=scratch))
     try:
-        found = _run(specs, tmp, lb, workers, progress)
+        for suite, stated in stated_suites.items():
+            if suites and suite not in suites:
+                continue
+            only = [c for c in stated["cases"] if c in cases] if cases else list(sel.get("cases") or ())
+            if cases and not only:
+                continue
+            g = stated.get("gains")
+            lb, specs = _specs(name, lb_ref, None, {suite: folder / g["file"]} if g else None, [suite], only,
+                               sel.get("replicates"))
+            found, run_rows, _, _ = _run(specs, tmp, lb, workers, progress)
+            if found[suite]["fingerprint"] != stated["fingerprint"]:
+                notes.append(f"{suite}: the sweep's fingerprint differs (another protocol, law code or gains path)")
+            same = [float(r["score"]) == packed[(suite, r["case"], r["disturbance"], r["replicate"])]
+                    for r in run_rows if (suite, r["case"], r["disturbance"], r["replicate"]) in packed]
+            if packed:
+                notes.append(f"{suite}: {sum(same)} of {len(run_rows)} runs score exactly as packed")
+            for case, s in stated["scores"].items():
+                if cases and case not in only:
+                    continue  # narrowed: the pooled score is over cases not re-run
+                got = found[suite]["scores"].get(case, {}).get("mean", math.nan)
+                inside = bool(s["lo"] - 1e-9 <= got <= s["hi"] + 1e-9)
+                ok &= inside
+                rows.append({"suite": suite, "case": case, "lo": s["lo"], "hi": s["hi"], "stated": s["mean"],
+                             "found": got, "inside": inside})
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    rows, ok = [], True
-    for suite, stated in entry["suites"].items():
-        if suite not in found:
-            raise InputError(f"{folder / ENTRY_FILE}: suite {suite!r} is not in leaderboard {lb_id!r} here")
-        if found[suite]["fingerprint"] != stated["fingerprint"]:
-            notes.append(f"{suite}: the sweep's fingerprint differs (another protocol or law configuration)")
-        for case, s in stated["scores"].items():
-            got = found[suite]["scores"].get(case, {}).get("mean", float("nan"))
-            inside = bool(s["lo"] - 1e-9 <= got <= s["hi"] + 1e-9)
-            ok &= inside
-            rows.append({"suite": suite, "case": case, "lo": s["lo"], "hi": s["hi"], "stated": s["mean"],
-                         "found": got, "inside": inside})
     return ok, rows, notes

@@ -165,7 +165,7 @@ def load_leaderboard(name_or_path: str | Path = "leaderboard", *, entries=(), ga
         if tuned:
             for law in [c for c in controllers if "@" not in c]:
                 p = tuned_path(gains_dir, suite.id, law)
-                if p.is_file():
+                if p.is_file() and f"{law}@{TUNED}" not in controllers:  # a variant of the file of that name wins
                     controllers.append(f"{law}@{TUNED}")
                     variants[f"{law}@{TUNED}"] = str(p)
         sub["controllers"], sub["variants"] = controllers, variants
@@ -245,7 +245,9 @@ def tune_entries(lb: Leaderboard, budget: int, gains_dir: str | Path, reports_di
                  workers: int | None = None, progress: bool = True, laws=None, out: Path = DEFAULT_OUT) -> list[Path]:
     """Tune every plain law of every suite with ``budget`` trials where no tuned file of at least that budget
     exists (:func:`bench.studies.tune_suite.tune_suite_law`, on its tuning draws, its studies under
-    ``<out>/tune``: an interrupted tuning resumes); returns the gains files written."""
+    ``<out>/tune``: an interrupted tuning resumes); a law declaring no tunable gains (``policy``: its gain is a
+    file) is skipped with a line, ranked at its gains. Returns the gains files written."""
+    from bench.control import tunable_gains
     from bench.studies.sweep import executor_for
     from bench.studies.tune_suite import tune_suite_law
 
@@ -256,6 +258,9 @@ def tune_entries(lb: Leaderboard, budget: int, gains_dir: str | Path, reports_di
         for suite, spec in zip(lb.suites, lb.sweeps):
             plain = [c for c in spec.controllers if "@" not in c and (laws is None or c in laws)]
             for k, law in enumerate(plain, 1):
+                if not tunable_gains(registry.controllers.get(spec.variant(law).base)):  # policy: a file, no gain
+                    stage(f"tune {suite} {law}: nothing to tune (the law declares no tunable gains)", progress)
+                    continue
                 path = tuned_path(gains_dir, suite, law)
                 if path.is_file() and int(tuning_info(path).get("budget", 0) or 0) >= budget:
                     stage(f"tune {suite} {law}: kept {path} (budget {tuning_info(path).get('budget')})", progress)

@@ -58,7 +58,8 @@ def _limits_text(spec) -> str:
         return "ideal"
     plant = registry.plants.get(spec.plant_id)
     (a1, a2), (u1, u2) = plant.input_names, plant.input_units
-    return f"`{act.name}` (|{a1}| <= {act.tau_u_max:.3g} {u1}, |{a2}| <= {act.tau_r_max:.3g} {u2})"
+    name = f"`{act.name}`" if act.name else "the suite's own"  # a suite may set its limits inline ([actuators])
+    return f"{name} (|{a1}| <= {act.tau_u_max:.3g} {u1}, |{a2}| <= {act.tau_r_max:.3g} {u2})"
 
 
 def _draws_text(spec) -> str:

@@ -115,13 +115,17 @@ def _beyond(runs) -> np.ndarray:
         return np.any([runs[c].to_numpy(dtype=float) > BEYOND_LIMIT for c in cols], axis=0)
 
 
-def effort_kind(runs, ideal: bool) -> tuple[str, str, str]:
-    """``(column u, column r, "applied" | "commanded")``: applied effort when the runs carry it (or the
-    actuators are ideal: the command is applied), else the commanded one."""
+def effort_kind(runs, ideal: bool) -> tuple[str, str, str, bool]:
+    """``(column u, column r, "applied" | "commanded", rms)``: the applied effort when the runs carry it (the
+    whole-mission metrics' ``rms_tau_u_applied``, ``rms_tau_r_applied``, already RMS: ``rms`` True), or the
+    actuators are ideal (the command is applied), else the commanded one (``effort_u``, ``effort_r``: integrals
+    of the square, N^2 s and N^2 m^2 s, whose RMS is ``sqrt(effort / t_end)``)."""
+    if "rms_tau_u_applied" in runs.columns and "rms_tau_r_applied" in runs.columns:
+        return "rms_tau_u_applied", "rms_tau_r_applied", "applied", True
     for u, r in (("effort_u_applied", "effort_r_applied"), ("applied_effort_u", "applied_effort_r")):
         if u in runs.columns and r in runs.columns:
-            return u, r, "applied"
-    return "effort_u", "effort_r", "applied" if ideal else "commanded"
+            return u, r, "applied", False
+    return "effort_u", "effort_r", "applied" if ideal else "commanded", False
 
 
 @dataclass
@@ -178,15 +182,18 @@ def suite_tables(runs, tube: float = 1.0, bootstrap: int = 2000, seed: int = 0, 
     score_by_tube = {t: {n: run_scores(by[n].reset_index(), t) for n in entries} for t in TUBES}
     scores = {n: run_scores(by[n].reset_index(), tube) for n in entries}
     pooled = _ranked_frame(scores, strata, bootstrap, seed)
-    u_col, r_col, kind = effort_kind(runs, ideal)
+    u_col, r_col, kind, is_rms = effort_kind(runs, ideal)
     extra = {}
     for n in entries:
         h = by[n]
         ok = (h["status"] == "ok").to_numpy()
         t_end = h["t_end"].to_numpy(dtype=float)
         with np.errstate(invalid="ignore", divide="ignore"):
-            rms_u = np.where(ok & (t_end > 0), np.sqrt(h[u_col].to_numpy(dtype=float) / t_end), np.nan)
-            rms_r = np.where(ok & (t_end > 0), np.sqrt(h[r_col].to_numpy(dtype=float) / t_end), np.nan)
+            u, r = h[u_col].to_numpy(dtype=float), h[r_col].to_numpy(dtype=float)
+            if not is_rms:  # integrals of the square: RMS over the run's length
+                u, r = np.sqrt(u / t_end), np.sqrt(r / t_end)
+            rms_u = np.where(ok & (t_end > 0), u, np.nan)
+            rms_r = np.where(ok & (t_end > 0), r, np.nan)
         success = scores[n] < tube
         if "acquisition_time" in h.columns:
             acq = h["acquisition_time"].to_numpy(dtype=float)

@@ -33,8 +33,12 @@ meters), :mod:`~bench.studies.perf_baseline` (a), :mod:`~bench.studies.perf_engi
 (b, f, and rows other rooms add), :mod:`~bench.studies.perf_matrix` (c, d, e),
 :mod:`~bench.studies.perf_peers` (g), :mod:`bench.studies.perf_nmpc` (the NMPC's
 solve-time distribution, issue 18) and :mod:`~bench.studies.perf_page` (the page).
-``--quick`` measures the same rows on shorter runs (scaled to 30 s, so the same
-ratios are printed), one repetition, smaller sweeps, and no profiles of misses.
+``--quick`` (at most 60 s, issue 18) measures fewer rows on shorter runs (scaled to 30 s, so the same
+ratios are printed), one repetition, and no profiles of misses: the cold compile of ``smc``'s serial loop
+only; the engine's numba rows on 1 s runs, its numpy rows on 20 ms runs; ``bench run --all`` only for the
+four original laws (issue 18's ratio), not for every law, and not with logs; the sweep's throughput on
+200 runs (not its memory at two sizes); dask on one cluster of 2 workers (no 1-worker row, no scaling
+ratio); the peers on 1 s runs and the NMPC's distribution on its quick cells (:mod:`bench.studies.perf_nmpc`).
 """
 
 from __future__ import annotations
@@ -149,10 +153,10 @@ def run_perf(args: argparse.Namespace) -> int:
 
                 res["matrix"] = measure_matrix_simulation(args.repeat)
                 log(f"  simulation alone: {res['matrix'].wall:.3f} s")
-                run_rows, prof = measure_run_all(tmp, min(args.repeat, 2), log, profile=not quick, full=not quick)
-                res["run_all_nolog"] = run_rows[0]
-                if not quick:
-                    res["run_all_full"] = run_rows[1]
+                run_rows, prof = [], {}
+                if not quick:  # --quick: only the four original laws' process (issue 18's ratio), not every law's
+                    run_rows, prof = measure_run_all(tmp, min(args.repeat, 2), log)
+                    res["run_all_nolog"], res["run_all_full"] = run_rows
                 res["run_all_four"] = measure_run_all_laws(tmp, min(args.repeat, 2), log)[0]
                 rows += [res["matrix"], *run_rows, res["run_all_four"]]
                 profiles |= prof
@@ -171,16 +175,20 @@ def run_perf(args: argparse.Namespace) -> int:
                 from bench.studies.perf_matrix import measure_sweep
 
                 res["sweep"] = measure_sweep(tmp, args.sweep_runs, DURATION, cores, log)
-                res["sweep_mem_small"] = measure_sweep(tmp, args.sweep_runs, 3.0, cores, log)
-                res["sweep_mem_large"] = measure_sweep(tmp, args.large_sweep_runs, 3.0, cores, log)
-                rows += [res["sweep"], res["sweep_mem_small"], res["sweep_mem_large"]]
+                rows.append(res["sweep"])
+                if not quick:  # the memory at two sizes (--quick: the throughput row only)
+                    res["sweep_mem_small"] = measure_sweep(tmp, args.sweep_runs, 3.0, cores, log)
+                    res["sweep_mem_large"] = measure_sweep(tmp, args.large_sweep_runs, 3.0, cores, log)
+                    rows += [res["sweep_mem_small"], res["sweep_mem_large"]]
         if "dask" not in args.skip:
             with section("(e) dask"):
                 from bench.studies.perf_matrix import measure_dask
 
-                res["dask1"] = measure_dask(tmp, args.dask_runs, 1, log)
+                if not quick:  # --quick: one cluster of 2 workers (that dask runs), no scaling ratio
+                    res["dask1"] = measure_dask(tmp, args.dask_runs, 1, log)
+                    rows.append(res["dask1"])
                 res["dask2"] = measure_dask(tmp, args.dask_runs, 2, log)
-                rows += [res["dask1"], res["dask2"]]
+                rows.append(res["dask2"])
     info["load_end"] = _load()
     info["total"] = time.perf_counter() - t_start
     text = render(info, rows, res, profiles)

@@ -178,8 +178,8 @@ EXTRA_ROW_MODULES: tuple[str, ...] = ("bench.studies.perf_ocean",)
 ENGINE_ROWS = ((1, 1, "numba", True, None), (48, 1, "numba", True, None), (48, None, "numba", True, None),
                (1000, 1, "numba", False, None), (1000, None, "numba", False, None), (1000, None, "numba", True, None),
                (1, None, "numpy", True, 1.0), (48, None, "numpy", True, 1.0), (1000, None, "numpy", False, 1.0))
-#: --quick: the numba rows on 3 s runs, the numpy rows on 50 ms runs (both scaled to 30 s: the same ratios)
-QUICK_DURATION = {"numba": 3.0, "numpy": 0.05}
+#: --quick: the numba rows on 1 s runs, the numpy rows on 20 ms runs (both scaled to 30 s: the same ratios)
+QUICK_DURATION = {"numba": 1.0, "numpy": 0.02}
 
 
 def measure_engine_section(repeat: int, quick: bool, log) -> tuple[list[Row], dict[Any, Any], dict[str, str]]:

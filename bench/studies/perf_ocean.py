@@ -14,10 +14,10 @@ __all__ = ["rows"]
 
 
 def rows(repeat: int, quick: bool, log) -> list[Row]:
-    """One row: B = 1000 runs (300 with ``quick``) of 30 s (3 s), one thread."""
+    """One row: B = 1000 runs (300 with ``quick``) of 30 s (1 s), one thread."""
     from bench.sim.ocean_perf import ocean_engine_rate
 
-    B, duration = (300, 3.0) if quick else (1000, 30.0)
+    B, duration = (300, 1.0) if quick else (1000, 30.0)
     r = ocean_engine_rate(B=B, threads=1, duration=duration, repeat=repeat)
     scale = r["runs"] * STEPS_PER_RUN / max(r["run_steps"], 1)  # the steps the runs took, as 30 s runs at 1 ms
     stopped = {k: v for k, v in r["statuses"].items() if k != "ok"}

@@ -126,10 +126,11 @@ def render(info: dict[str, Any], rows: list[Row], res: dict[Any, Any], profiles:
     if "matrix" in res:
         r = res["matrix"]
         target("`bench run --all` simulation (48 runs) <= 1 s", f"{r.wall:.2f} s", r.wall <= 1.0)
-        r = res["run_all_nolog"]
-        every = f" (every registered law: {r.runs} runs; issue 6 set it for the four original laws' 48)"
-        target("`bench run --all --no-recordings --no-report` whole process <= 2 s" + every, f"{r.wall:.2f} s",
-               r.wall <= 2)
+        if "run_all_nolog" in res:  # not in --quick
+            r = res["run_all_nolog"]
+            every = f" (every registered law: {r.runs} runs; issue 6 set it for the four original laws' 48)"
+            target("`bench run --all --no-recordings --no-report` whole process <= 2 s" + every, f"{r.wall:.2f} s",
+                   r.wall <= 2)
         if "run_all_full" in res:  # not in --quick
             r = res["run_all_full"]
             target("`bench run --all` end to end (MCAP, .rrd, tables, figures) <= 10 s" + every, f"{r.wall:.2f} s",
@@ -139,6 +140,7 @@ def render(info: dict[str, Any], rows: list[Row], res: dict[Any, Any], profiles:
         target(f"{r.runs:,}-run sweep (one controller, one case) <= 60 s on {info['cores']} cores",
                f"{r.wall:.1f} s", r.wall <= 60 and r.runs >= 10_000)
         target(f"{r.runs:,}-run sweep peak memory < 2 GB", _mb(r.memory), r.memory < TARGETS["sweep_memory"])
+    if "sweep_mem_large" in res:  # not in --quick
         small, large = res["sweep_mem_small"], res["sweep_mem_large"]
         target(f"{large.runs:,}-run sweep's memory no larger than the {small.runs:,}-run one's (3 s runs)",
                f"{_mb(large.memory)} vs {_mb(small.memory)}", large.memory <= small.memory * 1.05)
@@ -147,7 +149,7 @@ def render(info: dict[str, Any], rows: list[Row], res: dict[Any, Any], profiles:
         for r in res["solve_ivp"]:
             target(f">= 50x faster per run than the solve_ivp loop at B = 1000: {r.label[:4]} "
                    f"{r.label.split('RK45 ')[-1]}", f"{r.ms_per_run / e:,.0f}x", r.ms_per_run / e >= 50)
-    if "dask1" in res:
+    if "dask1" in res and "dask2" in res:  # --quick: the 2-worker row only
         s = res["dask2"].extra["runs_per_s"] / res["dask1"].extra["runs_per_s"]
         target(f"dask, 2 local workers >= 1.7x the throughput of 1 ({res['dask1'].runs:,} runs)", f"{s:.2f}x",
                s >= TARGETS["dask_scaling"])

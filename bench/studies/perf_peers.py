@@ -151,10 +151,10 @@ def measure_nmpc_ipopt(log, samples: int = 120) -> dict[str, Any]:
 
 def measure_peers(repeat: int, log, quick: bool = False, nmpc: bool = True) -> dict[str, Any]:
     """(g): the compiled loop with ``los`` and ``backstepping`` (B = 1000, one thread), NMPC's solve times (unless
-    not ``nmpc``). ``quick``: 3 s runs (scaled to 30 s), the NMPC on 5 s runs and IPOPT on 40 samples."""
+    not ``nmpc``). ``quick``: 1 s runs (scaled to 30 s), the NMPC on 5 s runs and IPOPT on 40 samples."""
     out: dict[str, Any] = {"engine": []}
     for law in ("los", "backstepping"):
-        row = measure_engine(1000, 1, "numba", False, repeat, 3.0 if quick else 30.0, law=law)
+        row = measure_engine(1000, 1, "numba", False, repeat, 1.0 if quick else 30.0, law=law)
         log(f"  {row.label}: {row.steps_per_s / 1e6:.2f} M run-steps/s")
         out["engine"].append(row)
     if not nmpc:

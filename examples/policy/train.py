@@ -6,8 +6,8 @@ Writes, atomically, transit.npz (the policy: bench's dependency-free format), tr
 function in ONNX, through onnxruntime) and transit.toml (a gains file naming the policy, for
 `bench run --controller policy --gains examples/policy/transit.toml` and
 `bench leaderboard --controller policy --gains examples/policy/transit.toml`). The suite is remus
-(Prestero's REMUS, its actuators and noise), the case transit, the disturbances none and current-0.3
-drawn per episode; a few minutes on 2 cores.
+(Prestero's REMUS, its actuators and noise), the case transit (out and back with a 30 s U-turn, 120 s),
+the disturbances none and current-0.3 drawn per episode; a few minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ def main(argv=None) -> int:
     p.add_argument("--population", type=int, default=32)
     p.add_argument("--elite", type=int, default=6)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--duration", type=float, default=None, help="s (default: the case's, 80 s)")
+    p.add_argument("--duration", type=float, default=None, help="s (default: the case's, 120 s)")
     p.add_argument("--out", type=Path, default=Path(__file__).resolve().parent)
     a = p.parse_args(argv)
     env = dict(suite="remus", case="transit", disturbance=["none", "current-0.3"])
