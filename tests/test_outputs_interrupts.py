@@ -48,10 +48,15 @@ def _files(folder: Path) -> dict[str, bytes]:
     return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-def _interrupt(args: list[str], ready, cwd: Path, limit: float = 120.0) -> tuple[int, str]:
-    """Run ``bench ARGS``, wait (polling) until ``ready()``, send SIGINT to its process group; ``(status, stderr)``."""
+def _interrupt(args: list[str], ready, cwd: Path, limit: float = 120.0, sig: int = signal.SIGINT,
+               group: bool = True, started: list | None = None) -> tuple[int, str]:
+    """Run ``bench ARGS``, wait (polling) until ``ready()``, send ``sig`` to its process group (Ctrl-C) or, not
+    ``group``, to the main process alone (``kill PID``, a scheduler's SIGTERM); ``(status, stderr)``; the
+    process's id is appended to ``started``."""
     proc = subprocess.Popen([*_bench_cmd(), *args], cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
+    if started is not None:
+        started.append(proc.pid)  # also its session id (start_new_session)
     t0 = time.monotonic()
     try:
         while not ready():
@@ -61,7 +66,7 @@ def _interrupt(args: list[str], ready, cwd: Path, limit: float = 120.0) -> tuple
             if time.monotonic() - t0 > limit:
                 pytest.fail(f"bench {' '.join(args)}: the point to interrupt it at not reached in {limit} s")
             time.sleep(0.02)
-        os.killpg(proc.pid, signal.SIGINT)
+        (os.killpg if group else os.kill)(proc.pid, sig)
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
@@ -176,6 +181,39 @@ def test_ctrl_c_in_the_leaderboard_is_one_line_and_130(tmp_path):
     assert code == 130
     assert "the same command resumes" in _one_interrupt_line(err)
     assert not (tmp_path / "rep").exists()
+
+
+def _session_members(sid: int) -> list[int]:
+    """The processes of session ``sid`` (Linux ``/proc``: field 6 of ``stat``), the main process's workers."""
+    pids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # ended meanwhile
+            continue
+        if int(fields[3]) == sid and fields[0] != "Z":
+            pids.append(int(stat.parent.name))
+    return pids
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads /proc")
+def test_sigterm_to_the_main_process_stops_its_workers_too(tmp_path):
+    """SIGTERM reaches the main process alone (Ctrl-C reaches the whole group): the command stops as on Ctrl-C,
+    one line, 143, and leaves no worker computing (before, the main process died and its two workers ran on)."""
+    out = tmp_path / "sw"
+    code, err = _interrupt(["sweep", "example", "--replicates", "10", "--chunk-size", "2",
+                            "--workers", "2", "--out", str(out), "--no-report"],
+                           lambda: any(out.glob("chunks/*/chunk-*.parquet")), tmp_path, sig=signal.SIGTERM,
+                           group=False, started=(started := []))
+    assert code == 143, err
+    lines = [ln for ln in err.splitlines() if not ln.startswith(("warning:", "sweep "))]
+    assert len(lines) == 1 and lines[0].startswith("bench: terminated") and "Traceback" not in err, err
+    assert "the same command resumes" in lines[0]
+    # the session of the main process (start_new_session): nothing of it is left
+    deadline = time.monotonic() + 10.0
+    while _session_members(started[0]) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _session_members(started[0]) == []
 
 
 # ---------------------------------------------------------------------------

@@ -110,23 +110,37 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as exc:  # Ctrl-C: one line (what the folder holds, when the command knows), no traceback
         if not entry:
             raise
-        print(f"bench: interrupted{f'; {exc}' if str(exc) else ''}", file=sys.stderr)
-        return 130  # 128 + SIGINT
+        word, code = ("terminated", 143) if _TERMINATED else ("interrupted", 130)  # 128 + SIGTERM, 128 + SIGINT
+        print(f"bench: {word}{f'; {exc}' if str(exc) else ''}", file=sys.stderr)
+        return code
     finally:
         if entry:  # the process ends next: its objects need no collection on the way out
             gc.freeze()
 
 
+#: set when SIGTERM stopped the command (exit 143, "terminated")
+_TERMINATED = False
+
+
 def _on_interrupt() -> None:
-    """Ctrl-C raises KeyboardInterrupt once; a second one does not interrupt the clean-up on the way out."""
+    """Ctrl-C raises KeyboardInterrupt once; a second one does not interrupt the clean-up on the way out.
+
+    SIGTERM (a job scheduler, ``timeout``, ``kill PID``) stops the command the same way: it reaches the
+    main process alone, not its worker processes as Ctrl-C does, so without this the default action would
+    end the main process at once and leave its workers computing; the interrupt path terminates them."""
     import signal
 
     def handler(signum, frame):
+        global _TERMINATED
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        _TERMINATED = signum == signal.SIGTERM
         raise KeyboardInterrupt
 
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not where Ctrl-C is ignored (`nohup`, `&`)
         signal.signal(signal.SIGINT, handler)
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, handler)
 
 
 def _main(argv: list[str]) -> int:
