@@ -48,13 +48,21 @@ def _files(folder: Path) -> dict[str, bytes]:
     return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
+def _default_signals() -> None:
+    """In the child before ``exec``: SIGINT and SIGTERM at their defaults. A test run started in the background
+    of a shell without job control (``nohup ... &``) inherits SIGINT ignored, and ``bench`` rightly keeps an
+    ignored Ctrl-C ignored: the interrupt tests would then see a finished run."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _interrupt(args: list[str], ready, cwd: Path, limit: float = 120.0, sig: int = signal.SIGINT,
                group: bool = True, started: list | None = None) -> tuple[int, str]:
     """Run ``bench ARGS``, wait (polling) until ``ready()``, send ``sig`` to its process group (Ctrl-C) or, not
     ``group``, to the main process alone (``kill PID``, a scheduler's SIGTERM); ``(status, stderr)``; the
     process's id is appended to ``started``."""
     proc = subprocess.Popen([*_bench_cmd(), *args], cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True, preexec_fn=_default_signals)
     if started is not None:
         started.append(proc.pid)  # also its session id (start_new_session)
     t0 = time.monotonic()
