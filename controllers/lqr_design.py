@@ -366,13 +366,17 @@ def design_lqr_on_plant(plant, params, speed: float, turn_rate: float, gains: LQ
 SCHEDULE_POINTS = 7
 
 
+def _pieces_horizon(c: np.ndarray) -> float | None:
+    """The last finite end of a reference's pieces + 10 s (s), or ``None`` for a reference without pieces."""
+    ends = [e for e in (c[10 + 18 * j + 1] for j in range((len(c) - 10) // 18)) if math.isfinite(e)]
+    return max(ends) + 10.0 if ends else None
+
+
 def reference_schedule(coefficients: np.ndarray, rate: float = 2.0) -> tuple[float, np.ndarray]:
     """``(V_bar, kappa grid)`` of a reference whose speed or curvature varies: its mean speed (m/s) and
     :data:`SCHEDULE_POINTS` curvatures (1/m) spanning it, sampled at ``rate`` Hz over its pieces (or 600 s)."""
     c = np.asarray(coefficients, dtype=float)
-    ends = [c[10 + 18 * j + 1] for j in range((len(c) - 10) // 18)]
-    finite = [e for e in ends if math.isfinite(e)]
-    horizon = max(finite) + 10.0 if finite else 600.0
+    horizon = _pieces_horizon(c) or 600.0
     t = np.linspace(0.0, horizon, int(horizon * rate) + 1)
     _, _, x1, y1, x2, y2, _, _ = (np.broadcast_to(q, t.shape) for q in reference_kernel(t, *c))
     speed = np.hypot(x1, y1)
@@ -396,10 +400,7 @@ def reference_motion(coefficients: np.ndarray, horizon: float | None = None) -> 
     circle) and ``V > 0`` (a path frame needs a moving reference).
     """
     coefficients = np.asarray(coefficients, dtype=float)
-    ends = [e for e in (coefficients[10 + 18 * j + 1] for j in range((len(coefficients) - 10) // 18))
-            if math.isfinite(e)]
-    if horizon is None and ends:
-        horizon = max(ends) + 10.0
+    if horizon is None and (horizon := _pieces_horizon(coefficients)) is not None:
         t = np.linspace(0.0, horizon, int(horizon * 2.0) + 1)
     else:
         t = np.linspace(0.0, 20.0 if horizon is None else horizon, 41)
