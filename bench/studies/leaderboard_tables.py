@@ -122,9 +122,6 @@ def effort_kind(runs, ideal: bool) -> tuple[str, str, str, bool]:
     of the square, N^2 s and N^2 m^2 s, whose RMS is ``sqrt(effort / t_end)``)."""
     if "rms_tau_u_applied" in runs.columns and "rms_tau_r_applied" in runs.columns:
         return "rms_tau_u_applied", "rms_tau_r_applied", "applied", True
-    for u, r in (("effort_u_applied", "effort_r_applied"), ("applied_effort_u", "applied_effort_r")):
-        if u in runs.columns and r in runs.columns:
-            return u, r, "applied", False
     return "effort_u", "effort_r", "applied" if ideal else "commanded", False
 
 
