@@ -2,30 +2,43 @@
 distribution installed for one test (:func:`install_plugin_distribution`); the ``slow`` marker on the end-to-end
 checks listed in :data:`SLOW`.
 
-``make test`` runs every test, the slow ones too, on two worker processes (``pytest -n 2 --dist loadfile``:
-a module's tests, and so its module-scoped fixtures, stay in one worker); ``pytest -m "not slow"`` leaves the
-slow ones out for a quick loop while editing. The caches the workers share (numba's compiled loops, the LQR
-designs, the NMPC's generated code, under ``$AUV_BENCH_CACHE``) are written atomically (a temporary file
-renamed into place), so two workers compiling the same loop both succeed and the second write wins.
+``make test`` runs the tests on two worker processes (``pytest -n 2 --dist loadfile``: a module's tests, and so
+its module-scoped fixtures, stay in one worker), each with one numba thread (below): on a developer machine
+``-m "not slow"``, with ``CI`` set (``CI=true make test``; the CI runs ``.ci/run``, which calls ``make test``,
+with ``CI=true``) every test, the slow ones too.
+The caches the workers share (numba's compiled loops, the LQR designs, the NMPC's generated code, under
+``$AUV_BENCH_CACHE``) are written atomically (a temporary file renamed into place), so two workers compiling the
+same loop both succeed and the second write wins.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import textwrap
 
-import pytest
+# One numba thread per test process (set before numba is first imported; inherited by the `bench` subprocesses the
+# tests start). The suite runs on two worker processes, one per core of the 2-core machine it is sized for, so a
+# second thread in each buys nothing; and with one thread a batch runs the compiled loop's serial dispatcher, so each
+# loop is compiled once (serial, about 10 s of CPU cold) instead of twice (serial for single runs, parallel for
+# batches: about 27 s more). Both dispatchers call the same per-element function (``run_one``, the element's whole
+# run), so a batch's results are the same; tests/test_harness.py::test_the_parallel_loop_equals_the_serial_loop
+# runs the parallel one, in a process of its own with two threads. A value set outside (``NUMBA_NUM_THREADS=2
+# pytest ...``) is kept.
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-from bench import registry
-from bench.sim.harness import simulate_batch
-from bench.scenarios import SimSettings
+import pytest  # noqa: E402
+
+from bench import registry  # noqa: E402
+from bench.sim.harness import simulate_batch  # noqa: E402
+from bench.scenarios import SimSettings  # noqa: E402
 
 CASES = ("line", "offset-line", "circle")
 DISTURBANCES = ("none", "constant", "sinusoidal", "pulse")
 
 #: End-to-end checks of whole commands and long runs (several seconds each on 2 cores), marked ``slow``: a test
 #: file (every test in it), ``file::test`` (every parametrisation), or the start of a parametrised node id up to
-#: ``[`` and a prefix of its parameters (``...[nmpc-``). ``make test`` runs them.
+#: ``[`` and a prefix of its parameters (``...[nmpc-``). ``make test`` runs them when ``CI`` is set (``.ci/run``).
 SLOW = (
     "tests/test_api.py::test_run_matrix_is_the_metrics_table_and_writes_nothing",
     "tests/test_controllers.py::test_every_controller_on_every_case_meets_its_claim[nmpc-",

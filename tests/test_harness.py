@@ -157,3 +157,44 @@ def test_input_errors():
         simulate(PaperSMC(), line, none, engine="gpu")
     with pytest.raises(ValueError, match="controller 'raises-later' defines no kernel"):
         simulate(_RaisesLater(), line, none, engine="numba")
+
+
+_PARALLEL_PROBE = """
+import json, sys
+import numpy as np
+from bench import registry
+from bench.controllers.smc import PaperSMC
+from bench.scenarios import SimSettings
+from bench.sim import compiled
+from bench.sim.harness import simulate_batch
+
+cells = [(c, d) for c in ("line", "offset-line", "circle") for d in ("none", "constant", "sinusoidal", "pulse")]
+cases = [registry.cases.get(c) for c, _ in cells]
+dists = [registry.disturbances.get(d) for _, d in cells]
+runs = {n: simulate_batch(PaperSMC(), cases, dists, settings=SimSettings(), threads=n) for n in (2, 1)}
+same = all(a.status == b.status and a.t_end == b.t_end and list(a.trace) == list(b.trace)
+           and all(np.array_equal(a.trace[k], b.trace[k]) for k in a.trace) for a, b in zip(runs[2], runs[1]))
+used = [bool(loops[kind].signatures) for loops in compiled._LOOPS.values() for kind in ("parallel", "serial")]
+print(json.dumps({"same": same, "used": used, "rows": [len(r.trace["t"]) for r in runs[2]],
+                  "status": sorted({r.status for r in runs[2]})}))
+"""
+
+
+def test_the_parallel_loop_equals_the_serial_loop():
+    """A batch on two numba threads (the parallel dispatcher, ``prange`` over the elements) gives the serial loop's
+    results bit for bit: every trace column of the paper's 12 cells (the batch ``bench run --all`` runs for ``smc``).
+
+    In a process of its own with ``NUMBA_NUM_THREADS=2``: the test processes run one numba thread (tests/conftest.py),
+    so elsewhere the suite runs the serial dispatcher only."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_NUM_THREADS="2")
+    out = subprocess.run([sys.executable, "-c", _PARALLEL_PROBE], capture_output=True, text=True, env=env,
+                         check=True, timeout=600).stdout
+    got = json.loads(out.strip().splitlines()[-1])
+    assert got["used"] == [True, True]  # one loop, both of its dispatchers called
+    assert got["status"] == ["ok"] and got["rows"] == [3001] * 12  # 30 s logged at 100 Hz: every cell to its end
+    assert got["same"]

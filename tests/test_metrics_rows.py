@@ -83,7 +83,7 @@ def test_a_trace_file_is_byte_for_byte_what_pa_table_writes(tmp_path):
     path = write_trace(r, tmp_path / "new")
     old = tmp_path / "old.parquet"
     pq.write_table(pa.table({k: np.asarray(v, dtype=float) for k, v in trace.items()},
-                            metadata={META_KEY: _metadata(r)}), old, compression="zstd")
+                            metadata={META_KEY: _metadata(r)}), old, compression="zstd", use_dictionary=False)
     assert path.read_bytes() == old.read_bytes()
     df, meta = read_trace(path)
     assert meta["status"] == "ok" and np.array_equal(df["y"].to_numpy(), trace["y"], equal_nan=True)

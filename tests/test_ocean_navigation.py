@@ -131,3 +131,39 @@ def test_bad_navigation_input_names_the_field():
         parse_noise({"std_x": 0.1, "navigation": {}}, "suite.toml")
     with pytest.raises(ScenarioError, match=r"unknown key 'noise\.navigation\.gps'"):
         parse_noise({"navigation": {"gps": 1.0}}, "suite.toml")
+
+
+def _ocean_batch(law, engine, duration=5.6):
+    """The ocean suite's transit in two waters (propeller map, envelope, navigation with delayed fixes, a
+    sheared current and waves, 20 Hz), ``duration`` s, on ``engine``."""
+    from bench import registry
+    from bench.studies.plan import plan_runs
+
+    plan = plan_runs(suite="ocean", controllers=[law], cases=["transit", "loiter"],
+                     disturbances=["tidal+waves-1m"], duration=duration)
+    cls = registry.controllers.get(law)
+    ctrl = cls(model=plan.model, **plan.gains.get(law, {}))
+    cases = plan.cases * 2
+    dists = [registry.disturbances.get(d) for d in ("tidal+waves-1m", "tidal+waves-1m", "waves-2m", "waves-2m")]
+    return simulate_batch(ctrl, cases, dists, plan.params, plan.settings, plant=plan.plant, engine=engine,
+                          metrics=True)
+
+
+def test_a_compute_law_in_the_hybrid_loop_sees_the_navigation_the_numpy_loop_gives():
+    """The hybrid loop (the law through compute(), the navigation carried between segments in S) against the
+    numpy loop and the compiled law (``lqr``: its allocation divides by the surge it measured), on the ocean
+    suite's settings: one semantics, to rounding. The first fix (at 5 s, 1 s late) falls inside the 5.6 s."""
+    from test_engine import assert_same_run
+
+    hybrid, slow, fast = (_ocean_batch("lqr", e) for e in ("hybrid", "numpy", "numba"))
+    assert [r.engine for r in hybrid] == ["hybrid"] * 4
+    for a, b, c in zip(hybrid, slow, fast):
+        assert a.status == "ok" and a.trace["nav_error"][0] > 0.0
+        # a fix arrived (the error jumps at t = 5 s: the filter's correction), so the ring buffers were carried
+        jump = np.abs(np.diff(a.trace["nav_error"]))[int(round(5.0 / 0.05)) - 1]
+        assert jump > 10 * np.median(np.abs(np.diff(a.trace["nav_error"])))
+        assert_same_run(a, b)
+        assert_same_run(a, c)
+        for key, value in b.metrics.items():
+            if not key.startswith("compute_time"):
+                assert a.metrics[key] == pytest.approx(value, rel=1e-9, abs=1e-12, nan_ok=True), key

@@ -71,18 +71,18 @@ def test_the_envelope_statuses_are_statuses():
 def _ocean_sweep():
     from bench.studies.leaderboard import load_leaderboard
 
-    lb = load_leaderboard("leaderboard-ocean", tuned=False)
-    assert lb.suites == ("ocean",) and "ocean" not in load_leaderboard("leaderboard", tuned=False).suites
+    lb = load_leaderboard("leaderboard", tuned=False)
+    assert lb.suites[-1] == "ocean"
     (spec,) = [s for s in lb.sweeps if s.id == "leaderboard-ocean"]
     return spec
 
 
-def test_the_ocean_leaderboard_runs_the_suite_under_its_settings_and_the_main_pages_draws():
+def test_the_ocean_suite_is_on_the_leaderboard_under_its_settings_and_the_pages_protocol():
     from bench.studies.leaderboard import load_leaderboard
 
     spec = _ocean_sweep()
     main = load_leaderboard("leaderboard", tuned=False).sweeps[0]
-    assert (spec.seed, spec.replicates) == (main.seed, main.replicates)  # the main page's protocol and key
+    assert (spec.seed, spec.replicates) == (main.seed, main.replicates)  # the page's protocol and key
     ocean = resolve_suite("ocean")
     assert spec.plant_id == "remus-prestero-propeller" and spec.params.name == "sea-tuned"
     assert [c.id for c in spec.cases] == list(ocean.cases)

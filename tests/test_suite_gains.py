@@ -97,7 +97,7 @@ def test_a_suite_without_gains_loads_as_before(tmp_path):
 
 def test_the_leaderboard_runs_each_suite_on_its_own_plant_cases_gains_and_model():
     lb = load_leaderboard("leaderboard")
-    assert lb.suites == ("paper", "realistic", "remus")  # ocean: leaderboard-ocean.toml, tests/test_ocean_suite.py
+    assert lb.suites == ("paper", "realistic", "remus", "ocean")  # ocean's sweep: tests/test_ocean_suite.py
     by = dict(zip(lb.suites, lb.sweeps))
     remus, paper = by["remus"], by["paper"]
     assert remus.plant_id == "remus-prestero" and remus.params.name == "sea-tuned"

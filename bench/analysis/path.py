@@ -59,6 +59,8 @@ over ``[0, t_end]`` of the *applied* surge force and yaw moment, the trace's
 from __future__ import annotations
 
 import math
+import os
+import sys
 from collections.abc import Mapping
 from typing import Any
 
@@ -75,8 +77,9 @@ PATH_MAX_TURN = math.pi
 ACQUIRE_HOLD = 5.0
 #: s: spacing of the coarse pass of the projection (a locator; the answer comes from the fine segments).
 _COARSE_STEP = 1.0
-#: samples per block of the vectorised projection (bounds its memory whatever the run length)
-_BLOCK = 4096
+#: samples per block of the vectorised projection (bounds its memory whatever the run length): 512 keeps each
+#: (block x candidates) temporary (0.2 MB) in the CPU's cache; 2.7x faster than 4,096 on a 30 s run, same bits
+_BLOCK = 512
 
 PATH_COLUMNS = ("path_ct_rms_error", "path_ct_max_error", "along_track_lag", "acquisition_time", "tube_fraction",
                 "energy", "rms_tau_u_applied", "rms_tau_r_applied", "nav_error_rms", "nav_error_max")
@@ -97,6 +100,10 @@ class _Segments:
         self.inv = np.divide(1.0, L2, out=np.zeros_like(L2), where=L2 > 0)
         self.lo, self.hi = np.zeros(len(L2)), np.ones(len(L2))
         self.lo[0], self.hi[-1] = -np.inf, np.inf
+
+    def rows(self) -> np.ndarray:
+        """The per-segment values as rows ``x, y, sx, sy, inv, lo, hi`` (for :mod:`bench.analysis.path_search`)."""
+        return np.stack([self.x, self.y, self.sx, self.sy, self.inv, self.lo, self.hi])
 
     def distance(self, px, py, j):
         """Squared distance of points ``(px, py)`` (broadcast against ``j``) to the segments ``j``, and the
@@ -154,6 +161,16 @@ def project_on_path(t, x, y, xd, yd, window: float = PATH_WINDOW,
     coarse, fine = _Segments(px[g], py[g]), _Segments(px, py)
     h = m // 4 + 3
     fo = np.arange(-h, h + 1)  # the fine segments about the closest point of the best coarse segment
+    search = _compiled_search()
+    if search is not None:  # the same passes, compiled (bench.analysis.path_search): the same numbers
+        k = veh
+        tk = t[k]
+        th_k = theta[np.clip(np.searchsorted(tp, tk), 0, P - 1)]
+        ic = np.clip(np.searchsorted(tg, tk, side="right") - 1, 0, G - 2)
+        j, uj, d2 = search(tk, x[k], y[k], th_k, ic, tp, theta, g, tg, thg, coarse.rows(), fine.rows(),
+                           float(window), float(max_turn), cw, h)
+        _finish(e_ct, tau, k, j, uj, np.sqrt(d2), x, y, px, py, tp, theta)
+        return e_ct, tau
     for start in range(0, len(veh), _BLOCK):
         k = veh[start:start + _BLOCK]
         tk, xk, yk = t[k], x[k][:, None], y[k][:, None]
@@ -187,14 +204,30 @@ def project_on_path(t, x, y, xd, yd, window: float = PATH_WINDOW,
         f_ok[:, h] = True  # the segment under the coarse choice stays a candidate
         d2, u = fine.distance(xk, yk, Jc)
         col = np.argmin(np.where(f_ok, d2, np.inf), axis=1)
-        j, uj, dist = Jc[rows, col], u[rows, col], np.sqrt(d2[rows, col])
-        sx, sy = px[j + 1] - px[j], py[j + 1] - py[j]
-        gam = np.where(sx * sx + sy * sy > 0, np.arctan2(sy, sx), theta[j])
-        cx, cy = px[j] + uj * sx, py[j] + uj * sy
-        side = -np.sin(gam) * (x[k] - cx) + np.cos(gam) * (y[k] - cy)
-        e_ct[k] = np.where(side < 0, -dist, dist)
-        tau[k] = tp[j] + uj * (tp[j + 1] - tp[j])
+        _finish(e_ct, tau, k, Jc[rows, col], u[rows, col], np.sqrt(d2[rows, col]), x, y, px, py, tp, theta)
     return e_ct, tau
+
+
+def _finish(e_ct, tau, k, j, uj, dist, x, y, px, py, tp, theta) -> None:
+    """``e_ct[k]``, ``tau[k]`` from the closest points: on the fine segments ``j`` at ``uj``, ``dist`` away."""
+    sx, sy = px[j + 1] - px[j], py[j + 1] - py[j]
+    gam = np.where(sx * sx + sy * sy > 0, np.arctan2(sy, sx), theta[j])
+    cx, cy = px[j] + uj * sx, py[j] + uj * sy
+    side = -np.sin(gam) * (x[k] - cx) + np.cos(gam) * (y[k] - cy)
+    e_ct[k] = np.where(side < 0, -dist, dist)
+    tau[k] = tp[j] + uj * (tp[j + 1] - tp[j])
+
+
+def _compiled_search():
+    """:func:`bench.analysis.path_search.search` where numba is already loaded in this process (and
+    ``AUV_BENCH_PATH_SEARCH`` is not ``numpy``), else None: the numpy passes."""
+    if "numba" not in sys.modules or os.environ.get("AUV_BENCH_PATH_SEARCH") == "numpy":
+        return None
+    try:
+        from bench.analysis.path_search import search
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return None
+    return search
 
 
 def acquisition_time(t, e_ct, tube: float, hold: float = ACQUIRE_HOLD) -> float:

@@ -87,8 +87,8 @@ def write_trace(result: RunResult, out: str | Path, controller_units: dict[str, 
     # pa.array's check for pandas objects, which imports pandas (a third of a small `bench run`'s time)
     arrays = [pa.Array.from_buffers(pa.float64(), len(a), [None, pa.py_buffer(a)]) for a in columns.values()]
     table = pa.Table.from_arrays(arrays, names=list(columns), metadata={META_KEY: _metadata(result, controller_units)})
-    with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
+    with atomic_path(path) as tmp:  # no dictionary pages: float columns of distinct values (half the time, smaller)
+        pq.write_table(table, tmp, compression="zstd", use_dictionary=False)
     return path
 
 

@@ -110,7 +110,9 @@ def _scalar_numpy() -> types.ModuleType:
     global _SCALAR_NP
     if _SCALAR_NP is None:
         mod = types.ModuleType("numpy")
-        mod.__dict__.update({k: getattr(np, k) for k in dir(np) if not k.startswith("__")})
+        # numpy's namespace as loaded (dir(np) would import its lazy submodules, ~0.1 s); the rest on demand
+        mod.__dict__.update({k: v for k, v in np.__dict__.items() if not k.startswith("__")})
+        mod.__getattr__ = lambda name: getattr(np, name)  # PEP 562: a lazy submodule (np.linalg, ...) when asked
         mod.where = _helpers()["where"]
         _SCALAR_NP = mod
     return _SCALAR_NP
@@ -299,9 +301,10 @@ def compiled_loop(controller, n_args: int, plant: Plant = REMUS_3DOF, n_ref: int
 
 
 def compiled_external_loop(n_signals: int, plant: Plant = REMUS_3DOF, n_ref: int = 10, n_p: int | None = None,
-                           current: bool = False) -> dict[str, Any]:
-    """The compiled loops for a law that is not compiled (:func:`run_hybrid`): one per signal count and plant."""
-    return _loops(None, 0, n_signals, 0, plant, n_ref, n_p, current)
+                           current: bool = False, nav: bool = False) -> dict[str, Any]:
+    """The compiled loops for a law that is not compiled (:func:`run_hybrid`): one per signal count and plant
+    (``nav``: the batch has navigation, whose columns the loop logs)."""
+    return _loops(None, 0, n_signals, 0, plant, n_ref, n_p, current, nav=bool(nav))
 
 
 def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_ref: int, n_p: int | None,

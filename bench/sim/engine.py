@@ -44,8 +44,9 @@ after ``singular`` and ``diverged`` (``reversed`` below zero, ``stalled`` below 
 ``t_stall``); a plant with a ``power`` map logs the column ``power`` after ``tau_v``; a batch with
 navigation (:attr:`BatchInput.nav`, :mod:`bench.sim.navigation`) advances the dead reckoning and the
 filter every control period, gives the law the estimate in the slots of ``x, y`` and the run's biases on
-``psi, r``, and logs ``x_nav, y_nav, psi_nav, nav_error`` after the plant's columns (a compute-only law
-then runs in the numpy loop).
+``psi, r``, and logs ``x_nav, y_nav, psi_nav, nav_error`` after the plant's columns (in the hybrid loop the
+segments carry the navigation's state: a segment ends with the next sample's navigation, the estimate the
+law is called on).
 
 With ideal actuators, no noise and no current (the paper's setting;
 ``BatchInput.AC``, ``N`` and ``C`` are None) neither the actuator nor the
@@ -239,13 +240,19 @@ def _allocated(plant: Plant, tau: np.ndarray, u: np.ndarray, P: np.ndarray) -> n
         return np.array(np.broadcast_arrays(*plant.allocate(tau[0], tau[1], u, *P)))
 
 
-def _measured(inp: BatchInput, x: np.ndarray, k: int) -> np.ndarray:
+def _measured(inp: BatchInput, x: np.ndarray, k: int, estimate=None) -> np.ndarray:
     """What the law sees at control sample ``k`` (6, B): the true state ``x``, the velocity through the water in
-    the slots of ``u, v`` for a law that measures it (in a current), plus the noise row ``N[:, k]``."""
+    the slots of ``u, v`` for a law that measures it (in a current), plus the noise row ``N[:, k]``; with
+    navigation (``estimate`` the position estimate ``(p_x, p_y)``, m) the estimate in the slots of ``x, y`` and
+    the run's biases on ``psi, r``."""
     if inp.water and inp.C is not None:
         u_r, v_r = water_velocity(x[2], x[3], x[4], inp.C[:, k, 0], inp.C[:, k, 1])
         x = np.array([x[0], x[1], x[2], u_r, v_r, x[5]])
-    return x if inp.N is None else np.array(measure(*x, *inp.N[:, k, :].T))
+    seen = x if inp.N is None else np.array(measure(*x, *inp.N[:, k, :].T))
+    if estimate is None:
+        return seen
+    NB = inp.nav.NB
+    return np.array([estimate[0], estimate[1], seen[2] + NB[:, 0], seen[3], seen[4], seen[5] + NB[:, 1]])
 
 
 
@@ -342,9 +349,7 @@ def run_numpy(controller, inp: BatchInput) -> BatchOutput:
             nz = N[:, k, :].T if N is not None else np.zeros((6, B))
             dr = np.array([x[2] + nav.NB[:, 0] + nz[2], x[3] + nz[3], x[4] + nz[4]])
         if sample:  # the law is sampled; between samples its output is held
-            seen = _measured(inp, x, k)  # what the controller sees
-            if nav is not None:  # the estimate's position; heading and yaw rate with the run's biases
-                seen = np.array([px, py, seen[2] + nav.NB[:, 0], seen[3], seen[4], seen[5] + nav.NB[:, 1]])
+            seen = _measured(inp, x, k, None if nav is None else (px, py))  # what the controller sees
             co = _call_law(controller, t, seen, ref, z, active, out, messages, call_times, samples_seen)
             if co is None:
                 active[:] = False
@@ -480,15 +485,17 @@ def run_hybrid(controller, inp: BatchInput, threads: int | None = None) -> Batch
     :func:`run_numba` does for a compiled law. A law that raises ends every
     running element ``error`` at that sample, as in :func:`run_numpy`.
     """
-    if inp.nav is not None:  # the navigation's state lives inside the loop: a compute() law runs in the numpy one
-        return run_numpy(controller, inp)
     B, Tc, hold, n_ctrl = inp.B, inp.Tc, inp.hold, inp.n_ctrl
     sig_names = tuple(controller.signal_names)
     ns = len(sig_names)
-    loops = compiled_external_loop(ns, inp.plant, inp.R.shape[0], inp.P.shape[0], inp.C is not None)
+    nav = inp.nav
+    loops = compiled_external_loop(ns, inp.plant, inp.R.shape[0], inp.P.shape[0], inp.C is not None, nav is not None)
     out = _allocate(inp)
-    args = _loop_args(inp, out, np.zeros((0, B)), measure_in_loop=False)
-    S = np.zeros((B, 11))
+    # with navigation the loop draws the dead reckoning's sensor noise: it gets the noise (its measurement of the
+    # law's state is unused, the law's output comes in O)
+    args = _loop_args(inp, out, np.zeros((0, B)), measure_in_loop=nav is not None)
+    # the state a segment resumes from (loop_template: columns 0-10; with navigation 11-17 and its ring buffers)
+    S = np.zeros((B, 11 if nav is None else 18 + 4 * (nav.delay + 1)))
     S[:, :6] = inp.X0.T
     O = np.zeros((B, 4 + ns))  # tau_u, tau_r, the signals, singular, the surge the allocation divides by
     args[-3:] = [True, S, O]
@@ -501,12 +508,15 @@ def run_hybrid(controller, inp: BatchInput, threads: int | None = None) -> Batch
     # when a segment holds enough plant steps (at ~0.25 us each) to spread
     if B * hold * inp.m < HYBRID_PARALLEL_STEPS:
         threads = 1
+    if nav is not None:  # sample 0's navigation alone (the segment [0, 0)): the estimate the law first sees
+        args[-5:-3] = [0, 0]
+        _dispatch(loops, args, B, 1)
     for k0 in range(0, n_ctrl + 1, hold):
         active = out.code == 0
         if not active.any():
             break
         t = k0 * Tc
-        seen = _measured(inp, S[:, :6].T, k0)
+        seen = _measured(inp, S[:, :6].T, k0, None if nav is None else (S[:, 11], S[:, 12]))
         ref = np.array(reference_kernel(t, *inp.R))
         co = _call_law(controller, t, seen, ref, z, active, out, messages, call_times, samples_seen)
         if co is None:

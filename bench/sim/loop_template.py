@@ -42,6 +42,13 @@ Issue 21's arguments (docs/ocean.md): ``env_on, u_min, t_stall`` the plant's fli
 from ``S[i, 10]``); ``nav_on, NB, ND, nav_s`` the navigation layer (:mod:`bench.sim.navigation`: ``DR``
 the dead reckoning, ``NAVFIX`` the filter's update; its columns are written by ``@LAST_EXTRA@`` and
 ``@TRACE_EXTRA@`` after the plant's); ``POWER`` the plant's power map (``pw``, in ``@FORCES@``).
+
+An external law's segments (``external``, :func:`bench.sim.engine.run_hybrid`) resume from ``S[i]``: the
+plant and actuator state, the last command and the stall counter (columns 0-10); with navigation also
+``px, py, s, psi_m, u_m, v_m`` (11-16), a flag that they are set (17) and the four ring buffers of ``delay +
+1`` samples each (18 on). Such a segment ``[k_begin, k_end)`` then ends by doing the navigation of sample
+``k_end`` (the estimate the law is called on next) and the next segment skips it; a call with ``k_begin =
+k_end = 0`` does sample 0's alone, before the law's first call.
 """
 
 # ruff: noqa: F821
@@ -81,8 +88,16 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
     fe = int(nav_s[0]); dl = int(nav_s[1]); nb = dl + 1
     bxa = np.zeros(nb); bya = np.zeros(nb); exa = np.zeros(nb); eya = np.zeros(nb)
     px = 0.0; py = 0.0; sv = nav_s[5]; dr_psi = 0.0; dr_u = 0.0; dr_v = 0.0; psi_nav = 0.0
+    nav_resumed = False  # the navigation of sample k_begin already done (by the last segment of an external law)
     if nav_on:
         px = x0 + NB[i, 2]; py = x1 + NB[i, 3]
+        if external and S[i, 17] > 0.0:  # an external law's later segment: the navigation resumes from S
+            px = S[i, 11]; py = S[i, 12]; sv = S[i, 13]; psi_nav = S[i, 14]; dr_u = S[i, 15]; dr_v = S[i, 16]
+            dr_psi = psi_nav
+            for q in range(nb):
+                bxa[q] = S[i, 18 + q]; bya[q] = S[i, 18 + nb + q]; exa[q] = S[i, 18 + 2 * nb + q]
+                eya[q] = S[i, 18 + 3 * nb + q]
+            nav_resumed = True
     h = 0.5 * dt
     w = dt / 6.0
     Ts = hold * Tc  # the law's sample period (s)
@@ -99,11 +114,14 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
             ss_e2 = acc[i, 10]; ss_max_e = acc[i, 11]; ss_max_r = acc[i, 12]; last_t = acc[i, 13]
             ct_s2 = acc[i, 14]; ct_max = acc[i, 15]; at_s2 = acc[i, 16]; at_max = acc[i, 17]; ss_ct_s2 = acc[i, 18]
             ss_ct_max = acc[i, 19]; ss_at_s2 = acc[i, 20]; ss_at_max = acc[i, 21]; ss_head = acc[i, 22]
-    for k in range(k_begin, k_end):
+    # an external law with navigation: the segment also does the navigation of sample k_end (the next one the
+    # law sees), then stops there; the next segment resumes after it
+    k_last = k_end + 1 if (external and nav_on) else k_end
+    for k in range(k_begin, k_last):
         t = k * Tc
         ref = REF(t, *R_ARGS)
         sample = k % hold == 0
-        if nav_on:  # dead reckoning on the last sample's sensors, then a fix when one arrives
+        if nav_on and not (nav_resumed and k == k_begin):  # dead reckoning on the last sample's sensors, then a fix
             if k > 0:
                 px, py = DR(px, py, dr_psi, dr_u, dr_v, Tc)
                 sv = sv + nav_s[4]
@@ -121,6 +139,8 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
             else:
                 psi_nav = x2 + NB[i, 0]; dr_u = x3; dr_v = x4
             dr_psi = psi_nav
+        if k == k_end:  # (external law with navigation) the next sample's navigation done: the law is called next
+            break
         if sample:  # the law is sampled; between samples its output is held
             m3 = x3; m4 = x4  # @WATER_MEAS@
             if noise_on:  # the controller sees the measurement
@@ -299,6 +319,12 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
     if external:  # the state the next segment resumes from
         S[i, 0] = x0; S[i, 1] = x1; S[i, 2] = x2; S[i, 3] = x3; S[i, 4] = x4; S[i, 5] = x5
         S[i, 6] = au; S[i, 7] = ar; S[i, 8] = tu_prev; S[i, 9] = tr_prev; S[i, 10] = n_below
+        if nav_on:  # the navigation's state, for the law's next measurement and the next segment
+            S[i, 11] = px; S[i, 12] = py; S[i, 13] = sv; S[i, 14] = psi_nav; S[i, 15] = dr_u; S[i, 16] = dr_v
+            S[i, 17] = 1.0
+            for q in range(nb):
+                S[i, 18 + q] = bxa[q]; S[i, 18 + nb + q] = bya[q]; S[i, 18 + 2 * nb + q] = exa[q]
+                S[i, 18 + 3 * nb + q] = eya[q]
     n_rows[i] = n
     stats[i, 0] = tv_u; stats[i, 1] = tv_r; stats[i, 2] = pk_u; stats[i, 3] = pk_r
     stats[i, 4] = sq_u; stats[i, 5] = sq_r; stats[i, 6] = ab_u; stats[i, 7] = ab_r

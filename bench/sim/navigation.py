@@ -36,8 +36,8 @@ Seeds: the stream ``h("navigation")`` of :func:`bench.sim.noise.run_seed_sequenc
 keyed by seed, case, disturbance and replicate (never the law): every law
 meets the same biases and fixes. The standard normals do not depend on the
 standard deviations (rows: per-run draws first, then one row per sample).
-The compute-only laws (no elementwise kernel; the hybrid loop) run in the
-numpy loop when the batch has navigation.
+The compute-only laws (no elementwise kernel) run in the hybrid loop, whose
+segments carry this state from one law call to the next (:mod:`bench.sim.loop_template`).
 """
 
 from __future__ import annotations

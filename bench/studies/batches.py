@@ -50,6 +50,7 @@ def run_plan(controllers, cases, disturbances, params, settings, progress: bool 
 
     from tqdm import tqdm
 
+    _blas_without_scipy_linalg()
     gains = gains or {}
     cells = [(c, d) for c in cases for d in disturbances]
     bar = tqdm(total=len(controllers) * len(cells), unit="run", file=sys.stderr, desc="simulating",
@@ -139,6 +140,65 @@ def run_plan(controllers, cases, disturbances, params, settings, progress: bool 
                 r.config["warnings"] = list(warnings.get(r.case, []))
         results.extend(batch)
     return results
+
+
+def _blas_without_scipy_linalg() -> None:
+    """Load ``scipy.linalg.cython_blas`` (an extension module that imports nothing) by itself, before numba does.
+
+    numba's first compile or cache load checks for BLAS with ``import scipy.linalg.cython_blas``, which runs
+    ``scipy/linalg/__init__.py`` first: all of ``scipy.linalg`` and its array-API layer, 0.1-0.2 s of a
+    ``bench run``'s start-up that no law uses (none calls BLAS in its kernel). Registered under its own name
+    it is the module numba and scipy (``cimport``) find; ``import scipy.linalg`` later loads the package as
+    always, and :class:`_BindCythonBlas` makes the module its attribute, as an import of it would have. Nothing
+    happens when ``scipy.linalg`` is already loaded, or when the file is not where a wheel puts it (numba then
+    imports it its own way).
+    """
+    name = "scipy.linalg.cython_blas"
+    if name in sys.modules or "scipy.linalg" in sys.modules:
+        return
+    try:
+        import importlib.machinery
+        import importlib.util
+
+        import scipy
+
+        folder = Path(scipy.__file__).parent / "linalg"
+        for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+            if (path := folder / f"cython_blas{suffix}").is_file():
+                spec = importlib.util.spec_from_file_location(name, path)
+                module = importlib.util.module_from_spec(spec)
+                spec.loader.exec_module(module)
+                sys.modules[name] = module
+                sys.meta_path.insert(0, _BindCythonBlas)
+                return
+    except Exception:  # noqa: BLE001  (numba's own import stands)
+        sys.modules.pop(name, None)
+
+
+class _BindCythonBlas:
+    """A one-shot import finder: when ``scipy.linalg`` is imported after :func:`_blas_without_scipy_linalg`,
+    its ``cython_blas`` attribute is the module loaded before it (then the finder leaves ``sys.meta_path``)."""
+
+    @classmethod
+    def find_spec(cls, name, path=None, target=None):
+        if name != "scipy.linalg":
+            return None
+        import importlib.util
+
+        if cls in sys.meta_path:
+            sys.meta_path.remove(cls)
+        spec = importlib.util.find_spec(name)
+        if spec is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        exec_module = spec.loader.exec_module
+
+        def exec_and_bind(module):
+            exec_module(module)
+            if "scipy.linalg.cython_blas" in sys.modules:
+                module.cython_blas = sys.modules["scipy.linalg.cython_blas"]
+
+        spec.loader.exec_module = exec_and_bind
+        return spec
 
 
 def main_is_spawn_safe() -> bool:

@@ -138,6 +138,7 @@ def measure_solve_ivp_processes(n_runs: int, log) -> Row:
     """
     picks = [CELLS[i] for i in np.unique(np.linspace(0, len(CELLS) - 1, n_runs).round().astype(int))]
     walls, cpus, others = [], [], []
+    run_subprocess([sys.executable, "-c", _PROCESS_SNIPPET, *picks[0]])  # untimed: warm, as bench run's row is
     for c, d in picks:
         r = run_subprocess([sys.executable, "-c", _PROCESS_SNIPPET, c, d])
         if r["rc"] != 0:

@@ -151,6 +151,28 @@ def run_subprocess(cmd: list[str], env: dict[str, str] | None = None) -> dict[st
     return {"meter": m, "wall": m.wall, "peak_rss": peak, "rc": proc.returncode, "stdout": stdout, "stderr": stderr}
 
 
+@contextlib.contextmanager
+def bytecode_cache(folder: Path):
+    """The measured subprocesses keep Python's bytecode cache, as an installed package does, also where the
+    environment forbids it (``PYTHONDONTWRITEBYTECODE``: then every process compiles the project's modules
+    from source again, 0.1-0.3 s of each whole process): inside, they write and read it under ``folder``
+    (``PYTHONPYCACHEPREFIX``); yields whether that was needed. The environment is restored on the way out."""
+    if not os.environ.get("PYTHONDONTWRITEBYTECODE"):
+        yield False
+        return
+    saved = {k: os.environ.get(k) for k in ("PYTHONDONTWRITEBYTECODE", "PYTHONPYCACHEPREFIX")}
+    os.environ.pop("PYTHONDONTWRITEBYTECODE")
+    os.environ["PYTHONPYCACHEPREFIX"] = str(folder)
+    try:
+        yield True
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def _best(fn, repeat: int):
     """The best of ``repeat`` calls of ``fn()`` by wall time: its Meter, peak traced memory, value.
 

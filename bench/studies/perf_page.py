@@ -3,16 +3,73 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 from bench.studies.perf_measure import STEPS_PER_RUN, TARGETS, Row, _fmt, _mb
 from bench.studies.perf_peers import NMPC_TARGETS
 
-__all__ = ["render"]
+__all__ = ["TARGETS_18", "leaderboard_timing", "render"]
 
 #: issue 18: `bench run --all --no-recordings --no-report` (four original laws, 48 runs, one process) against 48
-#: whole processes of the solve_ivp loop (a3); and `bench perf --quick`'s own time
-TARGETS_18 = {"matrix_vs_solve_ivp_processes": 25.0, "perf_quick": 60.0}  # x, s
+#: whole processes of the solve_ivp loop (a3); `bench perf --quick`'s own time; the leaderboard at its defaults
+#: (three suites, every registered law, 10 replicates) and with tuning (30 trials per law and suite)
+TARGETS_18 = {"matrix_vs_solve_ivp_processes": 25.0, "perf_quick": 60.0, "leaderboard": 180.0,
+              "leaderboard_tuned": 1800.0}  # x, s, s, s
+
+
+#: the suites issue 18's leaderboard targets name
+ISSUE_18_SUITES = ("paper", "realistic", "remus")
+
+
+def leaderboard_timing(out: Path = Path("build/leaderboard"), name: str = "leaderboard") -> dict[str, Any]:
+    """What the tree records of the leaderboard's time (``bench perf`` does not run it: minutes of CPU): per
+    suite of ``datasets/leaderboards/<name>.toml``, its sweep's manifest (``<out>/<name>-<suite>/sweep.json``:
+    ``wall_time``, s, of the sweep's loop, and the runs it computed rather than kept from an earlier run)."""
+    import json
+    import tomllib
+
+    from bench.scenarios.tables import data_dir
+
+    try:
+        spec = tomllib.loads((data_dir() / "leaderboards" / f"{name}.toml").read_text())
+    except (OSError, ValueError):
+        return {}
+    suites = {}
+    for suite in spec.get("suites", []):
+        try:
+            m = json.loads((Path(out) / f"{spec.get('id', name)}-{suite}" / "sweep.json").read_text())
+        except (OSError, ValueError):
+            m = {}
+        suites[suite] = {"wall_time": m.get("wall_time"), "computed": m.get("computed_runs"),
+                         "kept": m.get("resumed_runs")}
+    return {"out": str(out), "suites": suites}
+
+
+def _leaderboard_rows(lb: dict[str, Any], target) -> None:
+    """The issue-18 leaderboard targets: the sweeps' own time when every suite computed all its runs, else where
+    the figure comes from."""
+    # the issue's three suites (the file's fourth, ocean, joined the page after the target was set)
+    suites = {k: v for k, v in (lb.get("suites") or {}).items() if k in ISSUE_18_SUITES}
+    full = bool(suites) and all(v["computed"] and not v["kept"] and v["wall_time"] is not None
+                                for v in suites.values())
+    name = ("the leaderboard (three suites, every registered law, 10 replicates, defaults) <= 3 min")
+    if full:
+        total = sum(v["wall_time"] for v in suites.values())
+        target(name, f"{total:.0f} s: the sweeps' loops ({lb['out']}/*/sweep.json `wall_time`; the tables and "
+               "figures not included)", total <= TARGETS_18["leaderboard"])
+    else:
+        where = ", ".join(f"{k} {v['computed']} computed, {v['kept']} kept" for k, v in suites.items()
+                          if v["computed"] is not None) or "none"
+        target(name, "not measured by `bench perf`: `time bench leaderboard --suite paper --suite realistic --suite remus "
+               "--no-tuned --out DIR --reports-dir DIR/reports` "
+               "on an empty DIR measures it (the "
+               f"sweep manifests in {lb.get('out', 'build/leaderboard')} record only what their last run computed: "
+               f"{where})", None)
+    target("the leaderboard with tuning (30 trials per law and suite) <= 30 min",
+           "not measured by `bench perf`: `time bench leaderboard --tune 30 --out DIR --gains-dir DIR/gains "
+           "--reports-dir DIR/reports` on an empty DIR",
+           None)
 
 
 def render(info: dict[str, Any], rows: list[Row], res: dict[Any, Any], profiles: dict[str, str]) -> str:
@@ -28,6 +85,11 @@ def render(info: dict[str, Any], rows: list[Row], res: dict[Any, Any], profiles:
          f"{info['load_end']} at "
          "the end. The machine is shared: *other load* is the number of cores other processes kept busy "
          "during the measurement; *CPU* the CPU time the measured code used (all its threads and processes).",
+         *(["- `PYTHONDONTWRITEBYTECODE` is set here: the measured subprocesses kept their bytecode cache in "
+            "perf's temporary folder (`PYTHONPYCACHEPREFIX`), as an installed package has one, each kind warmed "
+            "by an untimed first process"] if info.get("bytecode_prefix") else []),
+         *([f"- not measured in this run: {', '.join(info['skipped'])} (`--quick` leaves out compile and dask; "
+            "`--skip` the others)"] if info.get("skipped") else []),
          "", "## Figures", "",
          "| measurement | wall (s) | CPU (s) | other load (cores) | runs | run-steps/s | ms per 30 s run "
          "| peak memory | note |", "|---|---|---|---|---|---|---|---|---|"]
@@ -110,8 +172,8 @@ def render(info: dict[str, Any], rows: list[Row], res: dict[Any, Any], profiles:
         L += [res["nmpc_markdown"].rstrip(), ""]
     L += ["## Targets (issue 6)", "", "| target | measured | met |", "|---|---|---|"]
 
-    def target(name: str, measured: str, ok: bool) -> None:
-        L.append(f"| {name} | {measured} | {'yes' if ok else '**no**'} |")
+    def target(name: str, measured: str, ok: bool | None) -> None:
+        L.append(f"| {name} | {measured} | {'-' if ok is None else 'yes' if ok else '**no**'} |")
 
     key = ("engine", "numba", 1000, 1, False)
     if key in res:
@@ -181,16 +243,28 @@ def render(info: dict[str, Any], rows: list[Row], res: dict[Any, Any], profiles:
             r = res["run_all_full"]
             target(f"`bench run --all` end to end, all {r.runs // 12} laws, <= 15 s on {info['cores']} cores",
                    f"{r.wall:.2f} s", r.wall <= 15.0)
-    if ("solve_ivp_processes" in res and "run_all_four" in res) or info["quick"]:
-        L += ["", "## Targets (issue 18)", "", "| target | measured | met |", "|---|---|---|"]
-        if "solve_ivp_processes" in res and "run_all_four" in res:
-            a3, four = res["solve_ivp_processes"], res["run_all_four"]
-            wall, cpu = a3.wall / a3.runs * four.runs / four.wall, a3.cpu / a3.runs * four.runs / four.cpu
-            target(f"`bench run --all --no-recordings --no-report`, the four original laws, whole process: >= 25x "
-                   f"faster than the per-run solve_ivp loop as whole processes ({four.runs} of them)",
-                   f"{wall:,.1f}x wall, {cpu:,.1f}x CPU", wall >= TARGETS_18["matrix_vs_solve_ivp_processes"])
-        if info["quick"]:
-            target("`bench perf --quick` <= 60 s", f"{info['total']:.0f} s", info["total"] <= TARGETS_18["perf_quick"])
+    # every issue-18 target, measured or not (then where its figure comes from)
+    L += ["", "## Targets (issue 18)", "", "| target | measured | met |", "|---|---|---|"]
+    if res.get("nmpc_targets"):
+        for name, measured, ok in res["nmpc_targets"]:
+            target(name, measured, ok)
+    if "solve_ivp_processes" in res and "run_all_four" in res:
+        a3, four = res["solve_ivp_processes"], res["run_all_four"]
+        wall, cpu = a3.wall / a3.runs * four.runs / four.wall, a3.cpu / a3.runs * four.runs / four.cpu
+        target(f"`bench run --all --no-recordings --no-report`, the four original laws, whole process: >= 25x "
+               f"faster than the per-run solve_ivp loop as whole processes ({four.runs} of them)",
+               f"{wall:,.1f}x wall, {cpu:,.1f}x CPU", wall >= TARGETS_18["matrix_vs_solve_ivp_processes"])
+    elif "run_all_four" not in res or "solve_ivp_processes" not in res:
+        target("`bench run --all --no-recordings --no-report`, the four original laws, whole process: >= 25x "
+               "faster than the per-run solve_ivp loop as whole processes", "not measured in this run "
+               "(sections `run-all` and `solve-ivp`)", None)
+    if info["quick"]:
+        target("`bench perf --quick` <= 60 s", f"{info['total']:.0f} s", info["total"] <= TARGETS_18["perf_quick"])
+    else:
+        target("`bench perf --quick` <= 60 s", "not measured in this run (`bench perf --quick` reports it)", None)
+    _leaderboard_rows(res.get("leaderboard") or {}, target)
+    target("`make test` <= 6 min on a quiet 2-core machine", "not measured by `bench perf`: `time make test`",
+           None)
     L.append("")
     if profiles:
         L += ["## Profiles of the misses", "", "cProfile, the top entries; paths relative to the repository.", ""]
