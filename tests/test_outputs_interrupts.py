@@ -160,7 +160,7 @@ def test_ctrl_c_during_a_merge_keeps_the_old_folder_byte_for_byte(tmp_path):
     before = _files(old)
     code, err = _interrupt(["run", "--all", "--controller", "smc", "--duration", "1", "--out", str(old),
                             "--reports-dir", str(tmp_path / "rep")],
-                           _staged(tmp_path, "old", "smc/circle/*/trace.parquet"), tmp_path)
+                           _staged(tmp_path, "old", "smc/*/*/trace.parquet"), tmp_path)  # the first trace staged
     assert code == 130
     line = _one_interrupt_line(err)
     if "complete" in line:  # interrupted during the report: the folder holds the old run and the new ones
