@@ -181,3 +181,25 @@ def test_compiled_loop_is_cached_on_disk(tmp_path, monkeypatch):
     assert loops["cached"] and loops["path"].startswith(str(tmp_path))
     source = open(loops["path"]).read()
     assert "KERNEL(y0, y1, y2, y3, y4, y5, z0, z1, ref[0]" in source and "a22)" in source
+
+
+def test_one_compiled_loop_serves_every_reference_and_current(monkeypatch):
+    """A law's loop is compiled once per plant, not per batch shape: references of no piece and of many pieces,
+    batches without and with a current (the still-water kernel or the kernel in the current) all run the same
+    loop, and each gives the numpy loop's runs. (Each such choice compiled a loop of its own before: 58 loops in
+    a cold test run instead of 39.)"""
+    from bench.sim import compiled
+
+    monkeypatch.setattr(compiled, "_LOOPS", {})  # built again here, loaded from the on-disk cache when warm
+    settings = SimSettings(duration=1.0)
+    batches = [(("line", "survey"), ("none", "none")), (("line",), ("current-0.3",)),
+               (("survey", "circle"), ("current-varying", "pulse"))]
+    for case_names, dist_names in batches:
+        cases = [registry.cases.get(c) for c in case_names]
+        dists = [registry.disturbances.get(d) for d in dist_names]
+        fast = simulate_batch(PaperSMC(), cases, dists, settings=settings, engine="numba")
+        slow = simulate_batch(PaperSMC(), cases, dists, settings=settings, engine="numpy")
+        for a, b in zip(fast, slow):
+            assert a.engine == "numba"
+            assert_same_run(a, b)
+    assert len(compiled._LOOPS) == 1

@@ -208,3 +208,21 @@ def test_current_files_and_the_paper_disturbances(tmp_path):
         tmp.write_text(bad)
         load_disturbance(tmp)
     assert isinstance(Disturbance(id="x").current, type(None))
+
+
+def test_the_hybrid_loops_compiled_reference_is_the_numpy_reference():
+    """The reference a ``compute()`` law is handed in the hybrid loop (:func:`reference_batch`, compiled, one element
+    at a time) is :func:`reference_kernel` on the batch's columns, on every shipped case padded to the longest, at
+    piece boundaries and inside pieces."""
+    from bench.scenarios.references import reference_batch
+
+    cases = [registry.cases.get(c) for c in registry.cases.names()]
+    R = reference_columns([c.coefficients() for c in cases])
+    assert R.shape[0] > 10 + 18  # pieces present
+    bounds = sorted({float(b) for b in R[10::18].ravel()} | {float(b) for b in R[11::18].ravel()} - {math.inf})
+    kern = jit_function(reference_batch)
+    for t in [0.0, 0.05, 12.3, 55.0, 179.95] + [b for b in bounds if b < 400.0][:20]:
+        expected = np.array(reference_kernel(t, *R), dtype=float)
+        got = kern(t, R)
+        assert got.shape == (8, len(cases))
+        np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-12)

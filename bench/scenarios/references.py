@@ -47,8 +47,8 @@ from bench.registry import provider
 from bench.scenarios.tables import build, fail, load_folder, num, read_toml, resolve_item
 
 __all__ = ["PIECE_SIZE", "REFERENCE_COEFFICIENTS", "Case", "CircleReference", "LawnmowerReference", "LineReference",
-           "LissajousReference", "builtin_cases", "load_case", "reference_columns", "reference_kernel", "resolve_case",
-           "septic_hermite"]
+           "LissajousReference", "builtin_cases", "load_case", "reference_batch", "reference_columns", "reference_kernel",
+           "reference_vector", "resolve_case", "septic_hermite"]
 
 
 # ---------------------------------------------------------------------------
@@ -198,6 +198,13 @@ def reference_kernel(t, *c):
     ``c``: the coefficient vector (module docstring), ``10 + 18 n`` floats or
     arrays of one shape (one element per run of a batch).
     """
+    return reference_vector(t, c)
+
+
+def reference_vector(t, c):
+    """:func:`reference_kernel` of the coefficient vector ``c`` given as one sequence: a tuple of floats or of
+    arrays, or (in the compiled loop, :mod:`bench.sim.loop_template`) one element's column of ``R``, so that the
+    loop is compiled once for references of any number of pieces. The same operations in the same order."""
     x0 = c[0]
     vx = c[1]
     ax = c[2]
@@ -255,6 +262,18 @@ def reference_kernel(t, *c):
         xd3 = xd3 + w * p3
         yd3 = yd3 + w * q3
     return xd, yd, xd1, yd1, xd2, yd2, xd3, yd3
+
+
+def reference_batch(t, R):
+    """The ``(8, B)`` reference of :func:`reference_kernel` at ``t`` for each column of ``R`` (``(n_ref, B)``), one
+    element at a time: what the hybrid loop hands its law, compiled (:func:`bench.sim.compiled.jit_function`; in
+    numpy a reference of many pieces costs about 0.5 ms per sample for a batch of 8, compiled some microseconds)."""
+    out = np.empty((8, R.shape[1]))
+    for i in range(R.shape[1]):
+        ref = reference_vector(t, R[:, i])
+        for j in range(8):
+            out[j, i] = ref[j]
+    return out
 
 
 def reference_columns(vectors) -> np.ndarray:

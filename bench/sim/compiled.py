@@ -30,7 +30,7 @@ import numpy as np
 
 from bench.scenarios.disturbances import channel_kernel
 from bench.scenarios.operation import IDEAL
-from bench.scenarios.references import reference_kernel
+from bench.scenarios.references import reference_vector
 from bench.sim.actuators import actuator_step, actuators_step
 from bench.sim.batch import N_ACC, N_BASE_COLUMNS, BatchInput, BatchOutput, surge_signal_index
 from bench.sim.navigation import NAV_COLUMNS, dead_reckon, fix_update
@@ -45,7 +45,7 @@ __all__ = ["KernelRuntimeError", "TEMPLATE_PATH", "cache_dir", "compiled_externa
 TEMPLATE_PATH = Path(__file__).with_name("loop_template.py")
 
 #: Bump to invalidate every compiled loop (the template's hash does this too).
-_ENGINE_VERSION = "3"
+_ENGINE_VERSION = "4"
 _NOT_JITTED_PREFIXES = ("numpy", "numba", "math", "builtins", "scipy")
 
 
@@ -177,7 +177,9 @@ def jit_function(func):
 
 
 def _source_key(funcs) -> str | None:
-    """A hash of every source file the functions come from; None if one has none (no caching)."""
+    """A hash of the contents of every source file the functions come from, wherever it lies (a second clone, an
+    installed wheel: the same sources give the same loop and reuse its compiled code); None if one has none (no
+    caching)."""
     h = hashlib.sha256()
     files = set()
     for f in funcs:
@@ -187,13 +189,16 @@ def _source_key(funcs) -> str | None:
             files.add(inspect.getsourcefile(f))
         except TypeError:
             return None
-    for path in sorted(p for p in files if p):
-        try:
-            h.update(path.encode() + b"\0" + Path(path).read_bytes())
-        except OSError:
-            return None
     if None in files:
         return None
+    digests = []
+    for path in files:
+        try:
+            digests.append(hashlib.sha256(Path(path).read_bytes()).hexdigest())
+        except OSError:
+            return None
+    for d in sorted(digests):
+        h.update(d.encode())
     return h.hexdigest()
 
 
@@ -201,55 +206,75 @@ _TAG = re.compile(r"^(?P<indent> *)(?P<code>.*?)\s*# @(?P<name>[A-Z_]+)@$")
 _STAR = re.compile(r", \*(?P<name>[A-Z]+)_ARGS\b")
 
 
-def _render(n_states: int, n_signals: int, n_args: int, n_ref: int = 10, n_p: int = 9,
-            alloc: bool = False, forces: bool = False, current: bool = True, external: bool = False,
-            water: bool = False, surge: int | None = None, power: bool = False, nav: bool = False) -> str:
+def _render(n_states: int, n_signals: int, n_args: int, n_p: int = 9, alloc: bool = False, forces: bool = False,
+            still_water: bool = True, external: bool = False, water: bool = False, surge: int | None = None,
+            power: bool = False) -> str:
     """The template (:data:`TEMPLATE_PATH`) specialised: a law with ``n_states`` integrator states,
-    ``n_signals`` signals and ``n_args`` kernel arguments, ``n_ref`` reference and ``n_p`` plant
-    coefficients, on a plant with an allocation (``alloc``: its ``ALLOC`` kernel) and a force map
-    (``forces``: ``FORCES``), or without (:mod:`bench.plants.base`; with neither the plant is direct); ``RHS``
-    takes the current (``current``) or is the plant's still-water kernel. ``external``: the law is not
+    ``n_signals`` signals and ``n_args`` kernel arguments, on a plant of ``n_p`` coefficients with an
+    allocation (``alloc``: its ``ALLOC`` kernel) and a force map (``forces``: ``FORCES``), or without
+    (:mod:`bench.plants.base`; with neither the plant is direct); ``still_water``: the plant has a still-water
+    kernel (``RHS_SW``), which batches without a current step. ``external``: the law is not
     compiled (a ``compute()`` law, :func:`run_hybrid`): its output at each sample is the row ``O[i]``
-    (``tau_u, tau_r``, the signals, the singular flag, the measured surge speed), no integrator
-    states, no arguments. ``water``: the law measures the velocity through the water (``WATER``, in a current);
+    (``tau_u, tau_r``, its signals, the singular flag, the measured surge speed), no integrator
+    states, no arguments, and its number of signals is read from ``O`` (``n_signals`` is ignored).
+    ``water``: the law measures the velocity through the water (``WATER``, in a current);
     ``surge``: the index of the law's ``u_water`` signal, which the allocation then divides by instead of the
-    measured ``u`` (an external law's row ``O[i]`` carries the surge already)."""
+    measured ``u`` (an external law's row ``O[i]`` carries the surge already).
+
+    What a batch sets at run time is not specialised, so one loop serves all: the reference's number of
+    pieces (``R``'s rows), a current or none (``cur_on``), navigation or none (``nav_on``: its columns
+    :data:`~bench.sim.navigation.NAV_COLUMNS` come after the plant's, the signals' after them)."""
     if external:
-        n_states = n_args = 0
+        n_states = n_args = n_signals = 0
         water, surge = False, None
     direct = not (alloc or forces)
     n_extra = 0 if direct else 5 + int(power)  # the power column (``POWER``, W) after tau_v
-    n_nav = len(NAV_COLUMNS) if nav else 0  # x_nav, y_nav, psi_nav, nav_error after the plant's columns
-    sig0 = N_BASE_COLUMNS + n_extra + n_nav  # first signal column
-    nav_values = ("px", "py", "psi_nav", "math.hypot(px - x0, py - x1)")[:n_nav]
+    nav0 = N_BASE_COLUMNS + n_extra  # first navigation column (with navigation)
+    sig0 = f"{nav0} + nvc"  # first signal column: after the navigation's columns when there are some
+    nav_values = ("px", "py", "psi_nav", "math.hypot(px - x0, py - x1)")
+    assert len(nav_values) == len(NAV_COLUMNS)
     star = {"Z": [f"z{j}" for j in range(n_states)], "A": [f"a{j}" for j in range(n_args)],
-            "R": [f"rc{j}" for j in range(n_ref)], "P": [f"p{j}" for j in range(n_p)],
-            "CA": ["cxa", "cya", "cdx", "cdy"] if current else [], "CB": ["cxb", "cyb", "cdx", "cdy"] if current else [],
-            "CC": ["cxc", "cyc", "cdx", "cdy"] if current else []}
+            "P": [f"p{j}" for j in range(n_p)]}
     extra = ("al_u", "al_r", "au1", "ar1", "fv", "pw")
     p_args = "".join(f", p{j}" for j in range(n_p))
+    stage = "psi, u, v, r, a_1, a_2, d_1, d_2"
+    out_signals = (["sgv = np.zeros(O.shape[1] - 4)"] if external else [f"sg{j} = 0.0" for j in range(n_signals)])
+
+    def signals(dest: str) -> list[str]:
+        if external:  # as many as the law's row carries
+            return ["for q in range(sgv.shape[0]):", f"    {dest.format(col=f'{sig0} + q')} = sgv[q]"]
+        return [f"{dest.format(col=f'{sig0} + {j}')} = sg{j}" for j in range(n_signals)]
+
+    def extras(dest: str) -> list[str]:
+        return ([f"{dest.format(col=N_BASE_COLUMNS + j)} = {v}" for j, v in enumerate(extra[:n_extra])]
+                + ["if nav_on:"] + [f"    {dest.format(col=nav0 + j)} = {v}" for j, v in enumerate(nav_values)])
+
     generated = {
+        "RHS_BODY": ["if cur_on:", f"    return RHS({stage}, c_x, c_y, cd_x, cd_y{p_args})",
+                     f"return RHS_SW({stage}{p_args})"] if still_water else None,
+        "NAV_COLS": [f"nvc = {len(NAV_COLUMNS)} if nav_on else 0"],
         "Z_LOAD": [f"z{j} = Z0[{j}, i]" for j in range(n_states)],
         "A_LOAD": [f"a{j} = A[{j}, i]" for j in range(n_args)],
-        "R_LOAD": [f"rc{j} = R[{j}, i]" for j in range(n_ref)],
         "P_LOAD": [f"p{j} = P[{j}, i]" for j in range(n_p)],
-        "OUT_INIT": [f"zd{j} = 0.0" for j in range(n_states)] + [f"sg{j} = 0.0" for j in range(n_signals)],
-        "OUT_LOAD": [f"zd{j} = _f(o[{2 + j}])" for j in range(n_states)]
-        + [f"sg{j} = _f(o[{2 + n_states + j}])" for j in range(n_signals)]
-        + [f"sing = bool(o[{2 + n_states + n_signals}])"],
+        "OUT_INIT": [f"zd{j} = 0.0" for j in range(n_states)] + out_signals,
+        "OUT_LOAD": (["for q in range(sgv.shape[0]):", "    sgv[q] = _f(o[2 + q])", "sing = bool(o[O.shape[1] - 2])"]
+                     if external else
+                     [f"zd{j} = _f(o[{2 + j}])" for j in range(n_states)]
+                     + [f"sg{j} = _f(o[{2 + n_states + j}])" for j in range(n_signals)]
+                     + [f"sing = bool(o[{2 + n_states + n_signals}])"]),
         "ALLOCATE": [f"al_u, al_r = ALLOC(tu, tr, {'y3' if surge is None else f'sg{surge}'}{p_args})"] if alloc
         else ["al_u = tu; al_r = tr"],
         "WATER_MEAS": ["if cur_on:", "    m3, m4 = WATER(x2, x3, x4, C[i, k, 0], C[i, k, 1])", "else:",
                        "    m3 = x3; m4 = x4"] if water else None,
         "FORCES": ([f"fu, fr, fv = FORCES(x3, x4, x5, au1, ar1{p_args})"] if forces else ["fu = au1; fr = ar1; fv = 0.0"])
         + ([f"pw = _f(POWER(x3, x4, x5, au1, ar1{p_args}))"] if power else []),
-        "LAST_EXTRA": [f"last[i, {N_BASE_COLUMNS + j}] = {v}" for j, v in enumerate(extra[:n_extra] + nav_values)],
-        "TRACE_EXTRA": [f"trace[i, {N_BASE_COLUMNS + j}, n] = {v}" for j, v in enumerate(extra[:n_extra] + nav_values)],
-        "LAST_SIGNALS": [f"last[i, {sig0 + j}] = sg{j}" for j in range(n_signals)],
-        "TRACE_SIGNALS": [f"trace[i, {sig0 + j}, n] = sg{j}" for j in range(n_signals)],
+        "LAST_EXTRA": extras("last[i, {col}]"),
+        "TRACE_EXTRA": extras("trace[i, {col}, n]"),
+        "LAST_SIGNALS": signals("last[i, {col}]"),
+        "TRACE_SIGNALS": signals("trace[i, {col}, n]"),
         "Z_STEP": [f"z{j} = z{j} + Ts * zd{j}" for j in range(n_states)],
         "KERNEL_CALL": ["o = O[i]"] if external else None,  # None: the line as written (its stars expanded)
-        "EXTERNAL_MEAS": [f"y3 = o[{3 + n_signals}]"] if external else [],  # the surge speed the law saw
+        "EXTERNAL_MEAS": ["y3 = o[O.shape[1] - 1]"] if external else [],  # the surge speed the law saw
     }
     out = []
     for line in TEMPLATE_PATH.read_text().splitlines():
@@ -263,10 +288,10 @@ def _render(n_states: int, n_signals: int, n_args: int, n_ref: int = 10, n_p: in
         out.extend(tag["indent"] + text for text in lines)
     header = (
         "# Generated by bench/sim/compiled.py from bench/sim/loop_template.py: the compiled stepping loop for\n"
-        + ("# a law outside the loop (its output given at each sample), with " if external else "# one controller kernel (")
-        + f"{n_states} integrator states, {n_signals} signals, {n_args} arguments) on a\n"
-        f"# plant of {n_p} coefficients (allocation: {alloc}, force map: {forces}, current: {current}), references\n"
-        f"# of {n_ref} coefficients"
+        + ("# a law outside the loop (its output and signals given at each sample) on a\n" if external else
+           f"# one controller kernel ({n_states} integrator states, {n_signals} signals, {n_args} arguments) on a\n")
+        + f"# plant of {n_p} coefficients (allocation: {alloc}, force map: {forces}, still-water kernel: "
+        f"{still_water}); any reference,\n# with or without a current and navigation"
         + ("; the law measures the velocity through the water" if water else "")
         + (f"; the allocation divides by its signal {surge}" if surge is not None else "") + ".\n"
         "# Do not edit; delete the folder to force a recompilation.\n"
@@ -277,17 +302,16 @@ def _render(n_states: int, n_signals: int, n_args: int, n_ref: int = 10, n_p: in
 _LOOPS: dict[tuple, dict[str, Any]] = {}
 
 
-def compiled_loop(controller, n_args: int, plant: Plant = REMUS_3DOF, n_ref: int = 10,
-                  n_p: int | None = None, current: bool = False, water: bool = False,
-                  nav: bool = False) -> dict[str, Any]:
+def compiled_loop(controller, n_args: int, plant: Plant = REMUS_3DOF, n_p: int | None = None,
+                  water: bool = False) -> dict[str, Any]:
     """The compiled loops (``run_serial``, ``run_parallel``) for ``controller``'s kernel on ``plant``.
 
-    ``n_ref``, ``n_p``: numbers of reference and plant coefficients (default:
-    the paper's references and the plant's default parameter set); ``current``:
-    for batches in a current (else the plant's still-water kernel, when it has
-    one); ``water``: the law measures the velocity through the water
+    ``n_p``: the number of plant coefficients (default: the plant's default
+    parameter set's); ``water``: the law measures the velocity through the water
     (:attr:`BatchInput.water`); a law that publishes a ``u_water`` signal has
-    its allocation divide by it (:func:`allocation_surge`). Returns
+    its allocation divide by it (:func:`allocation_surge`). One loop serves every
+    reference, batches with and without a current and with and without navigation
+    (:func:`_render`). Returns
     ``{"serial": dispatcher, "parallel": dispatcher, "cached":
     bool, "path": str | None}``. Compilation happens on the first call of a
     dispatcher (and is then loaded from numba's on-disk cache in later
@@ -296,19 +320,17 @@ def compiled_loop(controller, n_args: int, plant: Plant = REMUS_3DOF, n_ref: int
     kernel = type(controller).kernel
     kernel = getattr(kernel, "__func__", kernel)  # staticmethod objects on old Pythons
     n_states, n_signals = len(controller.state_names), len(controller.signal_names)
-    return _loops(kernel, n_states, n_signals, n_args, plant, n_ref, n_p, current, bool(water),
-                  surge_signal_index(controller), bool(nav))
+    return _loops(kernel, n_states, n_signals, n_args, plant, n_p, bool(water), surge_signal_index(controller))
 
 
-def compiled_external_loop(n_signals: int, plant: Plant = REMUS_3DOF, n_ref: int = 10, n_p: int | None = None,
-                           current: bool = False, nav: bool = False) -> dict[str, Any]:
-    """The compiled loops for a law that is not compiled (:func:`run_hybrid`): one per signal count and plant
-    (``nav``: the batch has navigation, whose columns the loop logs)."""
-    return _loops(None, 0, n_signals, 0, plant, n_ref, n_p, current, nav=bool(nav))
+def compiled_external_loop(plant: Plant = REMUS_3DOF, n_p: int | None = None) -> dict[str, Any]:
+    """The compiled loops for a law that is not compiled (:func:`run_hybrid`): one per plant, for any number of
+    signals (the row ``O[i]`` carries them)."""
+    return _loops(None, 0, 0, 0, plant, n_p)
 
 
-def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_ref: int, n_p: int | None,
-           current: bool, water: bool = False, surge: int | None = None, nav: bool = False) -> dict[str, Any]:
+def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_p: int | None,
+           water: bool = False, surge: int | None = None) -> dict[str, Any]:
     """Render, write to the cache folder, and compile the loops of :func:`compiled_loop` (``kernel``) or of
     :func:`compiled_external_loop` (``kernel`` None)."""
     import numba
@@ -316,34 +338,35 @@ def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_r
     external = kernel is None
     if n_p is None:
         n_p = len(plant.params().coefficients())
-    current = current or plant.still_water is None
-    rhs = plant.kernel if current else plant.still_water
-    plant_funcs = [f for f in (rhs, plant.allocate, plant.forces, plant.power) if f is not None]
+    plant_funcs = [plant.kernel, plant.still_water, plant.allocate, plant.forces, plant.power]
     if external:
         water, surge = False, None  # an external law's measurement and surge are computed in Python
-    key = (kernel, n_states, n_signals, n_args, n_ref, n_p, current, water, surge, nav, *plant_funcs)
+    key = (kernel, n_states, n_signals, n_args, n_p, water, surge, *plant_funcs)
     with _LOCK:
         if key in _LOOPS:
             return _LOOPS[key]
         py_kernel = None if external else getattr(kernel, "py_func", kernel)
-        graph = ({reference_kernel, channel_kernel, actuators_step, actuator_step, measure, dead_reckon, fix_update}
+        graph = ({reference_vector, channel_kernel, actuators_step, actuator_step, measure, dead_reckon, fix_update}
                  | set(_call_graph(water_velocity)))
         if not external:
             graph |= set(_call_graph(py_kernel))
         for f in plant_funcs:
-            graph |= set(_call_graph(getattr(f, "py_func", f)))
+            if f is not None:
+                graph |= set(_call_graph(getattr(f, "py_func", f)))
         cacheable = external or isinstance(py_kernel, types.FunctionType)
         src_key = _source_key(list(graph) + [sys.modules[__name__], sys.modules["bench.sim.batch"]]) if cacheable else None
-        source = _render(n_states, n_signals, n_args, n_ref, n_p, plant.allocate is not None, plant.forces is not None,
-                         current, external, water, surge, plant.power is not None, nav)
+        source = _render(n_states, n_signals, n_args, n_p, plant.allocate is not None, plant.forces is not None,
+                         plant.still_water is not None, external, water, surge, plant.power is not None)
         namespace: dict[str, Any] = {
             "np": np, "math": math, "prange": numba.prange,
-            "RHS": jit_function(rhs), "REF": jit_function(reference_kernel), "CHAN": jit_function(channel_kernel),
+            "RHS": jit_function(plant.kernel), "REF": jit_function(reference_vector), "CHAN": jit_function(channel_kernel),
             "ACT": jit_function(actuators_step), "MEAS": jit_function(measure), "_f": _helpers()["_f"],
             "WATER": jit_function(water_velocity), "DR": jit_function(dead_reckon), "NAVFIX": jit_function(fix_update),
         }
         if not external:
             namespace["KERNEL"] = jit_function(kernel)
+        if plant.still_water is not None:
+            namespace["RHS_SW"] = jit_function(plant.still_water)
         if plant.allocate is not None:
             namespace["ALLOC"] = jit_function(plant.allocate)
         if plant.forces is not None:
@@ -355,7 +378,7 @@ def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_r
         if src_key is not None:
             who = "external" if external else f"{py_kernel.__module__}.{py_kernel.__qualname__}"
             ident = "|".join([_ENGINE_VERSION, numba.__version__, np.__version__, sys.version, who, plant.name,
-                              str(key[1:10]), src_key, source])
+                              str(key[1:7]), src_key, source])
             digest = hashlib.sha256(ident.encode()).hexdigest()[:20]
             path = cache_dir() / "engine" / f"loop_{label}_{digest}.py"
             try:
@@ -376,6 +399,7 @@ def _loops(kernel, n_states: int, n_signals: int, n_args: int, plant: Plant, n_r
         namespace = module.__dict__
         cache = path is not None
         opts = {"error_model": "numpy", "nogil": True}
+        namespace["plant_rhs"] = numba.njit(**opts)(namespace["plant_rhs"])
         namespace["run_one"] = numba.njit(**opts)(namespace["run_one"])
         loops = {
             "serial": numba.njit(cache=cache, **opts)(namespace["run_serial"]),

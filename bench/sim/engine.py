@@ -113,7 +113,7 @@ from typing import Any
 import numpy as np
 
 from bench.scenarios.disturbances import disturbance_kernel
-from bench.scenarios.references import reference_kernel
+from bench.scenarios.references import reference_batch, reference_kernel
 from bench.sim.actuators import actuators_step
 # the seams' names, re-exported: importers keep `from bench.sim.engine import ...` (harness reads engine.CODE_*)
 from bench.sim.batch import (_COL, ACC_FIELDS, BASE_COLUMNS, CODE_BOUND, CODE_ERROR, CODE_NONFINITE,  # noqa: F401
@@ -458,8 +458,7 @@ def run_numba(controller, inp: BatchInput, threads: int | None = None) -> BatchO
     """The compiled loop (``controller`` must define ``kernel``); ``threads`` numba threads (default all)."""
     B = inp.B
     A = _kernel_args(controller, B)
-    loops = compiled_loop(controller, A.shape[0], inp.plant, inp.R.shape[0], inp.P.shape[0], inp.C is not None,
-                          inp.water, inp.nav is not None)
+    loops = compiled_loop(controller, A.shape[0], inp.plant, inp.P.shape[0], inp.water)
     out = _allocate(inp)
     _dispatch(loops, _loop_args(inp, out, A), B, threads)
     out.error_message = None
@@ -489,7 +488,7 @@ def run_hybrid(controller, inp: BatchInput, threads: int | None = None) -> Batch
     sig_names = tuple(controller.signal_names)
     ns = len(sig_names)
     nav = inp.nav
-    loops = compiled_external_loop(ns, inp.plant, inp.R.shape[0], inp.P.shape[0], inp.C is not None, nav is not None)
+    loops = compiled_external_loop(inp.plant, inp.P.shape[0])
     out = _allocate(inp)
     # with navigation the loop draws the dead reckoning's sensor noise: it gets the noise (its measurement of the
     # law's state is unused, the law's output comes in O)
@@ -501,6 +500,7 @@ def run_hybrid(controller, inp: BatchInput, threads: int | None = None) -> Batch
     args[-3:] = [True, S, O]
     z = np.asarray(inp.Z0, dtype=float).copy()
     Ts = hold * Tc
+    ref_at, R = jit_function(reference_batch), np.ascontiguousarray(inp.R, dtype=float)  # the law's reference
     messages: list[str] = [""] * B
     call_times: list[float] = []
     samples_seen = np.zeros(B, dtype=np.int64)
@@ -517,7 +517,7 @@ def run_hybrid(controller, inp: BatchInput, threads: int | None = None) -> Batch
             break
         t = k0 * Tc
         seen = _measured(inp, S[:, :6].T, k0, None if nav is None else (S[:, 11], S[:, 12]))
-        ref = np.array(reference_kernel(t, *inp.R))
+        ref = ref_at(t, R)
         co = _call_law(controller, t, seen, ref, z, active, out, messages, call_times, samples_seen)
         if co is None:
             break

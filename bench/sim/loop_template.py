@@ -4,19 +4,23 @@ This file is never imported. :mod:`bench.sim.compiled` reads its text and
 specialises it for one controller kernel on one plant (numba cannot unpack an
 array into a variable number of arguments): each line that ends in a ``#
 @NAME@`` tag is replaced with generated lines, and each ``*NAME_ARGS`` in a
-call with the explicit list of scalars (``*Z_ARGS``: the law's integrator
-states, ``*A_ARGS``: its kernel arguments, ``*R_ARGS``: the reference's
-coefficients, ``*P_ARGS``: the plant's coefficients). The result is executed
+call or a signature with the explicit list of scalars (``*Z_ARGS``: the law's integrator
+states, ``*A_ARGS``: its kernel arguments, ``*P_ARGS``: the plant's coefficients).
+Nothing a batch chooses is specialised, so one loop serves them all: the reference
+(``REF`` reads the element's column of ``R``, any number of pieces), a current or
+none (``cur_on``: :func:`plant_rhs`), navigation or none (``nav_on``; ``nvc`` its
+columns). The result is executed
 in a namespace that provides ``KERNEL`` (the law), ``RHS`` (the plant's
-kernel), ``ALLOC`` and ``FORCES`` (its allocation and force map, for a plant
-that has them), ``REF`` (the reference), ``CHAN`` (a disturbance channel),
+kernel in a current) and ``RHS_SW`` (its still-water kernel, for a plant that has one),
+``ALLOC`` and ``FORCES`` (its allocation and force map, for a plant
+that has them), ``REF`` (the reference, :func:`bench.scenarios.references.reference_vector`),
+``CHAN`` (a disturbance channel),
 ``ACT`` (the actuators), ``MEAS`` (the measurement), ``WATER`` (the velocity
 through the water, :func:`bench.sim.noise.water_velocity`), ``_f`` (a kernel output
 as a float), ``np``, ``math`` and ``prange``, and ``run_serial`` and
-``run_parallel`` are compiled with numba. ``*CA_ARGS``, ``*CB_ARGS``,
-``*CC_ARGS`` are the current and its derivative at the RK4 stages' times for a
-batch in a current; without one the plant's still-water kernel is called and
-they are empty.
+``run_parallel`` are compiled with numba. The RK4 stages call :func:`plant_rhs`
+with the current and its rate at the stage's time (zero without a current, when
+the plant's still-water kernel is called instead, where it has one).
 
 As written, the tagged lines hold the loop of a law with no integrator
 states, no signals and no arguments on a plant that takes the force and
@@ -24,14 +28,16 @@ moment directly, so the file reads (and lints) as the loop it is. The semantics 
 (the module docstring of :mod:`bench.sim.engine`), element by element: each
 element ``i`` runs its whole time loop with its state in local variables.
 
-Tags: ``@Z_LOAD@``, ``@A_LOAD@``, ``@R_LOAD@``, ``@P_LOAD@`` (the scalars of
+Tags: ``@RHS_BODY@`` (:func:`plant_rhs`'s choice of kernel), ``@NAV_COLS@``
+(the navigation's number of columns), ``@Z_LOAD@``, ``@A_LOAD@``, ``@P_LOAD@`` (the scalars of
 ``*Z_ARGS`` ... from their arrays), ``@OUT_INIT@`` (the held outputs before
 the first sample), ``@OUT_LOAD@`` (integrator derivatives, signals and the
 singular flag from the kernel's output), ``@ALLOCATE@`` (the plant's inputs
 for the command: the command itself, or ``ALLOC``), ``@FORCES@`` (what the
 applied inputs exert, logged as ``tau_u, tau_r``: the inputs themselves, or
 ``FORCES``), ``@LAST_EXTRA@``, ``@TRACE_EXTRA@`` (the plant's extra columns),
-``@LAST_SIGNALS@``, ``@TRACE_SIGNALS@`` (the law's signals), ``@Z_STEP@``
+``@LAST_SIGNALS@``, ``@TRACE_SIGNALS@`` (the law's signals; an external law's as many as
+its row ``O[i]`` carries), ``@Z_STEP@``
 (forward Euler of the integrators over the law's sample period ``Ts``),
 ``@WATER_MEAS@`` (the velocity the law measures in the slots of ``u, v``,
 ``m3, m4``: over ground as written, through the water for a law that declares
@@ -52,7 +58,14 @@ k_end = 0`` does sample 0's alone, before the law's first call.
 """
 
 # ruff: noqa: F821
-# (KERNEL, RHS, ALLOC, FORCES, REF, CHAN, ACT, MEAS, WATER, _f, np, math, prange: the engine's namespace)
+# (KERNEL, RHS, RHS_SW, ALLOC, FORCES, REF, CHAN, ACT, MEAS, WATER, _f, np, math, prange: the engine's namespace)
+
+def plant_rhs(psi, u, v, r, a_1, a_2, d_1, d_2, cur_on, c_x, c_y, cd_x, cd_y, *P_ARGS):
+    """The plant's state derivative at one RK4 stage: its kernel in the current ``(c_x, c_y)`` (m/s) changing
+    at ``(cd_x, cd_y)`` (m/s^2) for a batch in a current (``cur_on``), else its still-water kernel (``RHS_SW``,
+    where the plant has one). One loop serves batches with and without a current."""
+    return RHS(psi, u, v, r, a_1, a_2, d_1, d_2, c_x, c_y, cd_x, cd_y, *P_ARGS)  # @RHS_BODY@
+
 
 def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_ctrl, Tc, dt, m, log_every,
             error_bound, env_on, u_min, t_stall, keep, want_metrics, band, ss_start, code, t_end, err_stop, n_rows, trace, last, stats, acc,
@@ -62,7 +75,7 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
     x0 = X0[0, i]; x1 = X0[1, i]; x2 = X0[2, i]; x3 = X0[3, i]; x4 = X0[4, i]; x5 = X0[5, i]
     pass  # @Z_LOAD@
     pass  # @A_LOAD@
-    pass  # @R_LOAD@
+    rci = R[:, i]  # the element's reference coefficients (REF: any number of pieces)
     e0 = D[0, i]; e1 = D[1, i]; e2 = D[2, i]; e3 = D[3, i]; e4 = D[4, i]; e5 = D[5, i]; e6 = D[6, i]; e7 = D[7, i]
     f0 = D[8, i]; f1 = D[9, i]; f2 = D[10, i]; f3 = D[11, i]; f4 = D[12, i]; f5 = D[13, i]; f6 = D[14, i]
     f7 = D[15, i]
@@ -86,6 +99,7 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
     # the navigation layer (bench.sim.navigation): estimate, variance, the last delay + 1 samples' truth and
     # estimate, the previous sample's sensors for the dead reckoning
     fe = int(nav_s[0]); dl = int(nav_s[1]); nb = dl + 1
+    nvc = 0  # the navigation's columns in the trace, before the signals' (none without navigation)  # @NAV_COLS@
     bxa = np.zeros(nb); bya = np.zeros(nb); exa = np.zeros(nb); eya = np.zeros(nb)
     px = 0.0; py = 0.0; sv = nav_s[5]; dr_psi = 0.0; dr_u = 0.0; dr_v = 0.0; psi_nav = 0.0
     nav_resumed = False  # the navigation of sample k_begin already done (by the last segment of an external law)
@@ -119,7 +133,7 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
     k_last = k_end + 1 if (external and nav_on) else k_end
     for k in range(k_begin, k_last):
         t = k * Tc
-        ref = REF(t, *R_ARGS)
+        ref = REF(t, rci)
         sample = k % hold == 0
         if nav_on and not (nav_resumed and k == k_begin):  # dead reckoning on the last sample's sensors, then a fix
             if k > 0:
@@ -300,13 +314,13 @@ def run_one(i, X0, Z0, R, D, P, A, AC, act_on, NZ, noise_on, C, cur_on, hold, n_
             cxa = cx0 + cdx * (ts - t); cya = cy0 + cdy * (ts - t)
             cxb = cx0 + cdx * (ts + 0.5 * dt - t); cyb = cy0 + cdy * (ts + 0.5 * dt - t)
             cxc = cx0 + cdx * (ts + dt - t); cyc = cy0 + cdy * (ts + dt - t)
-            k1 = RHS(x2, x3, x4, x5, au, ar, d1a, d2a, *CA_ARGS, *P_ARGS)
-            k2 = RHS(x2 + h * k1[2], x3 + h * k1[3], x4 + h * k1[4], x5 + h * k1[5],
-                     au, ar, d1b, d2b, *CB_ARGS, *P_ARGS)
-            k3 = RHS(x2 + h * k2[2], x3 + h * k2[3], x4 + h * k2[4], x5 + h * k2[5],
-                     au, ar, d1b, d2b, *CB_ARGS, *P_ARGS)
-            k4 = RHS(x2 + dt * k3[2], x3 + dt * k3[3], x4 + dt * k3[4], x5 + dt * k3[5],
-                     au, ar, d1c, d2c, *CC_ARGS, *P_ARGS)
+            k1 = plant_rhs(x2, x3, x4, x5, au, ar, d1a, d2a, cur_on, cxa, cya, cdx, cdy, *P_ARGS)
+            k2 = plant_rhs(x2 + h * k1[2], x3 + h * k1[3], x4 + h * k1[4], x5 + h * k1[5],
+                     au, ar, d1b, d2b, cur_on, cxb, cyb, cdx, cdy, *P_ARGS)
+            k3 = plant_rhs(x2 + h * k2[2], x3 + h * k2[3], x4 + h * k2[4], x5 + h * k2[5],
+                     au, ar, d1b, d2b, cur_on, cxb, cyb, cdx, cdy, *P_ARGS)
+            k4 = plant_rhs(x2 + dt * k3[2], x3 + dt * k3[3], x4 + dt * k3[4], x5 + dt * k3[5],
+                     au, ar, d1c, d2c, cur_on, cxc, cyc, cdx, cdy, *P_ARGS)
             x0 = x0 + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
             x1 = x1 + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
             x2 = x2 + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
